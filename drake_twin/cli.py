@@ -1,0 +1,83 @@
+"""The ``drake-twin`` command. Each sub-command parses its arguments and calls the
+library; no logic lives here. Errors derived from DrakeTwinError become a one-line
+message on stderr and a non-zero exit code, never a traceback."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import pathlib
+import sys
+
+from drake_twin.errors import DrakeTwinError
+
+log = logging.getLogger("drake_twin")
+
+
+def _cmd_world_render(args) -> int:
+    from drake_twin.world.cli import render
+
+    return render(args)
+
+
+def _cmd_world_execute(args) -> int:
+    from drake_twin.world.cli import execute
+
+    return execute(args)
+
+
+def _cmd_demo(args) -> int:
+    from drake_twin.world.cli import demo
+
+    return demo(args)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="drake-twin", description=__doc__.splitlines()[0])
+    parser.add_argument("-v", "--verbose", action="store_true", help="log debug messages")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+
+    demo = sub.add_parser("demo", help="run the built-in demo scene end to end")
+    demo.add_argument("--out", type=pathlib.Path, default=pathlib.Path("runs/demo"), help="run folder")
+    demo.add_argument("--scenario", default="cube_in_box", help="built-in scenario name or YAML path")
+    demo.add_argument("--seed", type=int, default=0)
+    demo.set_defaults(func=_cmd_demo)
+
+    world = sub.add_parser("world", help="the simulated reality: render Episodes, execute plans")
+    wsub = world.add_subparsers(dest="world_command", metavar="WORLD_COMMAND")
+    wsub.required = True
+    render = wsub.add_parser("render", help="render an Episode folder from a scenario")
+    render.add_argument("scenario", help="scenario YAML path or built-in scenario name")
+    render.add_argument("--seed", type=int, default=0)
+    render.add_argument("--out", type=pathlib.Path, required=True, help="Episode folder to write")
+    render.add_argument("--html", type=pathlib.Path, default=None, help="also write a Meshcat static HTML of the scene")
+    render.set_defaults(func=_cmd_world_render)
+    execute = wsub.add_parser("execute", help="execute a plan.json in the world and report ground-truth success")
+    execute.add_argument("session", help="world session folder (from 'world render') or scenario")
+    execute.add_argument("plan", type=pathlib.Path, help="plan.json")
+    execute.add_argument("--seed", type=int, default=0)
+    execute.add_argument("--out", type=pathlib.Path, default=None, help="Episode folder for the next observation")
+    execute.set_defaults(func=_cmd_world_execute)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    logging.basicConfig(
+        level=logging.DEBUG if args.verbose else logging.INFO,
+        format="%(levelname)s %(name)s: %(message)s",
+    )
+    try:
+        return int(args.func(args) or 0)
+    except DrakeTwinError as exc:
+        print(f"drake-twin: error: {exc}", file=sys.stderr)
+        return exc.exit_code
+    except KeyboardInterrupt:
+        print("drake-twin: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""drake_twin.perception (see docs/architecture.md)."""

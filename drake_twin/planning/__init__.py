@@ -1,0 +1,1 @@
+"""drake_twin.planning (see docs/architecture.md)."""

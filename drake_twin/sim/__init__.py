@@ -1,0 +1,1 @@
+"""drake_twin.sim (see docs/architecture.md)."""

@@ -1,0 +1,1 @@
+"""drake_twin.twin (see docs/architecture.md)."""

@@ -1,0 +1,1 @@
+"""drake_twin.viz (see docs/architecture.md)."""

@@ -1,0 +1,1 @@
+"""drake_twin.vlm (see docs/architecture.md)."""

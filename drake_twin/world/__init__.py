@@ -1,0 +1,1 @@
+"""drake_twin.world (see docs/architecture.md)."""
