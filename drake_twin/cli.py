@@ -32,6 +32,16 @@ def _cmd_demo(args) -> int:
     return demo(args)
 
 
+def _cmd_parse(args) -> int:
+    import json
+
+    from drake_twin.perception import parse_instruction
+
+    spec = parse_instruction(args.sentence)
+    print(json.dumps(spec.to_dict(), indent=2) if args.json else spec.describe())
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="drake-twin", description=__doc__.splitlines()[0])
     parser.add_argument("-v", "--verbose", action="store_true", help="log debug messages")
@@ -43,6 +53,11 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--scenario", default="cube_in_box", help="built-in scenario name or YAML path")
     demo.add_argument("--seed", type=int, default=0)
     demo.set_defaults(func=_cmd_demo)
+
+    parse = sub.add_parser("parse", help="parse an instruction sentence into a TaskSpec (offline rules)")
+    parse.add_argument("sentence", help='e.g. "put the banana into the basket"')
+    parse.add_argument("--json", action="store_true", help="print the TaskSpec as JSON")
+    parse.set_defaults(func=_cmd_parse)
 
     world = sub.add_parser("world", help="the simulated reality: render Episodes, execute plans")
     wsub = world.add_subparsers(dest="world_command", metavar="WORLD_COMMAND")
