@@ -67,6 +67,8 @@ def build_parser() -> argparse.ArgumentParser:
     render.add_argument("--seed", type=int, default=0)
     render.add_argument("--out", type=pathlib.Path, required=True, help="Episode folder to write")
     render.add_argument("--html", type=pathlib.Path, default=None, help="also write a Meshcat static HTML of the scene")
+    render.add_argument("--session", type=pathlib.Path, default=None,
+                        help="world session folder for the true state (default: OUT/../world_session)")
     render.set_defaults(func=_cmd_world_render)
     execute = wsub.add_parser("execute", help="execute a plan.json in the world and report ground-truth success")
     execute.add_argument("session", help="world session folder (from 'world render') or scenario")

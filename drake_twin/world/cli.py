@@ -1,0 +1,66 @@
+"""Entry points of ``drake-twin world render``, ``world execute`` and ``demo``
+(dispatched from ``drake_twin.cli``). Argument handling only; the work is in the
+session, observation and execution modules."""
+
+from __future__ import annotations
+
+import logging
+import pathlib
+import time
+
+log = logging.getLogger(__name__)
+
+__all__ = ["render", "execute", "demo", "default_session_dir"]
+
+
+def default_session_dir(episode_dir: pathlib.Path) -> pathlib.Path:
+    """The world session folder beside an Episode folder: ``EPISODE/../world_session``."""
+    return pathlib.Path(episode_dir).resolve().parent / "world_session"
+
+
+def render(args) -> int:
+    from drake_twin.world.session import start_session
+
+    session_dir = getattr(args, "session", None) or default_session_dir(args.out)
+    start = time.perf_counter()
+    session = start_session(args.scenario, args.seed, path=session_dir)
+    built = time.perf_counter()
+    session.observe(args.out)
+    session.save()
+    log.info("world '%s' seed %d: built in %.2f s, rendered %s in %.2f s; session %s",
+             session.scenario.name, args.seed, built - start, args.out, time.perf_counter() - built, session_dir)
+    if getattr(args, "html", None):
+        from drake_twin.world.html import write_scene_html
+
+        write_scene_html(session.world, args.html)
+        log.info("scene HTML: %s", args.html)
+    return 0
+
+
+def execute(args) -> int:
+    from drake_twin.plan import load_plan
+    from drake_twin.world.session import load_session
+
+    plan = load_plan(args.plan)
+    session = load_session(args.session)
+    from drake_twin.world.execute import execute_plan
+
+    report = execute_plan(session, plan, out=args.out)
+    session.save()
+    log.info("%s phase: %s%s", plan.phase, "success" if report.success else "FAILURE",
+             "" if report.success else f" ({report.reason})")
+    return 0 if report.success else 1
+
+
+def demo(args) -> int:
+    from drake_twin.world.session import start_session
+
+    out = pathlib.Path(args.out)
+    session = start_session(args.scenario, args.seed, path=out / "world_session")
+    session.observe(out / "episode")
+    session.save()
+    from drake_twin.world.html import write_scene_html
+
+    write_scene_html(session.world, out / "scene.html")
+    log.info("demo: Episode %s, scene %s", out / "episode", out / "scene.html")
+    return 0
