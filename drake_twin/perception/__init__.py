@@ -16,6 +16,36 @@ from drake_twin.perception.taskspec import (
     TaskSpec,
 )
 
+# point clouds, offline segmentation, object descriptors, real-data loaders
+from drake_twin.perception.cloud import Cloud, PerceptionError, pixels_to_mask, voxel_downsample, world_cloud
+from drake_twin.perception.descriptors import (
+    COLOUR_NAMES,
+    SHAPE_CLASSES,
+    ObjectDescriptors,
+    colour_names,
+    describe_object,
+    name_colour,
+    table_frame,
+)
+from drake_twin.perception.real_data import (
+    M2T2_SCENES,
+    RealCapture,
+    load_6dof_graspnet_capture,
+    load_graspnet_example,
+    load_m2t2_scene,
+    m2t2_robot_mask_fn,
+    match_masks_iou,
+)
+from drake_twin.perception.segment import (
+    SceneSegmentation,
+    Segment,
+    SegmenterConfig,
+    TablePlane,
+    cluster_points,
+    fit_table_plane,
+    segment_scene,
+)
+
 __all__ = [
     # instruction → TaskSpec
     "ORIENTATIONS",
@@ -29,4 +59,31 @@ __all__ = [
     "parse_object_phrase",
     "parse_relation_cue",
     "resolve_relation",
+    # point clouds, segmentation, descriptors, real data
+    "COLOUR_NAMES",
+    "SHAPE_CLASSES",
+    "Cloud",
+    "M2T2_SCENES",
+    "ObjectDescriptors",
+    "PerceptionError",
+    "RealCapture",
+    "SceneSegmentation",
+    "Segment",
+    "SegmenterConfig",
+    "TablePlane",
+    "cluster_points",
+    "colour_names",
+    "describe_object",
+    "fit_table_plane",
+    "load_6dof_graspnet_capture",
+    "load_graspnet_example",
+    "load_m2t2_scene",
+    "m2t2_robot_mask_fn",
+    "match_masks_iou",
+    "name_colour",
+    "pixels_to_mask",
+    "segment_scene",
+    "table_frame",
+    "voxel_downsample",
+    "world_cloud",
 ]

@@ -1,0 +1,268 @@
+"""Offline default segmenter: table plane + Euclidean clusters of what rests on it.
+
+Steps of :func:`segment_scene`:
+
+1. World cloud of the view inside ``depth_range`` (and ``workspace_W`` when given).
+2. Table plane by RANSAC on a voxel-downsampled copy; hypotheses tilted more than
+   ``plane_max_tilt_deg`` from ``up_W`` are rejected before scoring, so walls and
+   box sides never win; the winner is refined by least squares on its inliers.
+   With ``up_W=None`` (camera pose unknown) any plane is accepted and its normal
+   is turned towards the camera.
+3. Points between ``min_height`` and ``max_height`` above the plane, minus those
+   ``robot_mask_fn`` calls robot, are grouped by 26-connectivity of occupied
+   ``cluster_voxel`` voxels (connected components on the sparse voxel set).
+4. Clusters of at least ``min_cluster_voxels`` whose lowest points come within
+   ``support_gap`` of the table are table objects (held objects and arm links float
+   and are dropped). Each becomes a :class:`Segment`: its points' pixels form the
+   mask, closed morphologically with a ``closing_px`` kernel.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from drake_twin.episode import CameraView
+from drake_twin.perception.cloud import Cloud, PerceptionError, pixels_to_mask, voxel_downsample, world_cloud
+from drake_twin.perception.descriptors import ObjectDescriptors, describe_object
+
+__all__ = ["SegmenterConfig", "TablePlane", "Segment", "SceneSegmentation", "fit_table_plane",
+           "cluster_points", "segment_scene"]
+
+log = logging.getLogger(__name__)
+
+RobotMaskFn = Callable[[np.ndarray], np.ndarray]
+
+
+@dataclass
+class SegmenterConfig:
+    """Thresholds of the offline segmenter (metres unless named otherwise)."""
+
+    depth_range: tuple[float, float] = (0.15, 2.5)
+    workspace_W: tuple[float, float, float, float, float, float] | None = None  # xmin ymin zmin xmax ymax zmax
+    plane_sample_points: int = 30000
+    plane_distance: float = 0.01
+    plane_iterations: int = 600
+    plane_max_tilt_deg: float = 20.0
+    min_height: float = 0.008
+    core_height: float = 0.02
+    attach_distance: float = 0.015
+    max_height: float = 0.6
+    cluster_voxel: float = 0.01
+    min_cluster_voxels: int = 20
+    support_gap: float | None = 0.03  # None: keep clusters that float (e.g. a camera straight above)
+    closing_px: int = 5
+    describe: bool = True
+
+    def __post_init__(self) -> None:
+        for name in ("plane_distance", "attach_distance", "cluster_voxel", "max_height"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be positive, got {getattr(self, name)!r}")
+        if not 0 <= self.min_height <= self.core_height < self.max_height:
+            raise ValueError(f"need 0 <= min_height <= core_height < max_height, got "
+                             f"{self.min_height}, {self.core_height}, {self.max_height}")
+        if self.plane_iterations < 1 or self.plane_sample_points < 3 or self.min_cluster_voxels < 1 or self.closing_px < 0:
+            raise ValueError("plane_iterations and min_cluster_voxels must be >= 1, closing_px >= 0")
+
+
+@dataclass(frozen=True)
+class TablePlane:
+    """Plane ``normal_W . p_W + offset = 0``; ``normal_W`` points to the side objects are on."""
+
+    normal_W: np.ndarray
+    offset: float
+    inlier_fraction: float
+
+    def height(self, p_W: np.ndarray) -> np.ndarray:
+        """Signed distance (metres) of ``p_W (N, 3)`` above the plane."""
+        return np.asarray(p_W, dtype=float).reshape(-1, 3) @ self.normal_W + self.offset
+
+
+@dataclass
+class Segment:
+    """One object on the table: image mask (H, W) bool, world cloud, descriptors."""
+
+    id: int
+    mask: np.ndarray
+    cloud: Cloud
+    descriptors: ObjectDescriptors | None = None
+
+
+@dataclass
+class SceneSegmentation:
+    table: TablePlane
+    segments: list[Segment] = field(default_factory=list)
+    seconds: float = 0.0
+
+
+def fit_table_plane(p_W: np.ndarray, *, distance: float, iterations: int, rng: np.random.Generator,
+                    up_W: np.ndarray | None = (0.0, 0.0, 1.0), max_tilt_deg: float = 20.0,
+                    p_WCamera: np.ndarray | None = None) -> TablePlane:
+    """RANSAC plane through ``p_W (N, 3)`` with the most inliers within ``distance``.
+    With ``up_W`` only planes within ``max_tilt_deg`` of it count, and the normal
+    points along ``up_W``; otherwise it points towards ``p_WCamera`` when given."""
+    p = np.asarray(p_W, dtype=float).reshape(-1, 3)
+    if len(p) < 3:
+        raise PerceptionError(f"table plane: need at least 3 points, got {len(p)}")
+    idx = rng.integers(0, len(p), size=(iterations, 3))
+    a, b, c = p[idx[:, 0]], p[idx[:, 1]], p[idx[:, 2]]
+    n = np.cross(b - a, c - a)
+    norm = np.linalg.norm(n, axis=1)
+    ok = norm > 1e-12
+    n[ok] /= norm[ok, None]
+    if up_W is not None:
+        up = np.asarray(up_W, dtype=float) / np.linalg.norm(up_W)
+        ok &= np.abs(n @ up) >= np.cos(np.radians(max_tilt_deg))
+    if not ok.any():
+        raise PerceptionError(f"table plane: no plane within {max_tilt_deg} deg of up_W {up_W} among {iterations} "
+                              "RANSAC hypotheses; is X_WC right (camera pose in world)?")
+    n, d = n[ok], -np.einsum("ij,ij->i", n[ok], a[ok])
+    best_count, best = -1, 0
+    for start in range(0, len(n), 64):  # chunks keep memory at 64 x N
+        counts = (np.abs(p @ n[start:start + 64].T + d[start:start + 64]) < distance).sum(axis=0)
+        j = int(np.argmax(counts))
+        if counts[j] > best_count:
+            best_count, best = int(counts[j]), start + j
+    normal, offset = n[best], d[best]
+    for _ in range(2):  # least-squares refit on the inliers
+        inliers = p[np.abs(p @ normal + offset) < distance]
+        centre = inliers.mean(axis=0)
+        normal = np.linalg.svd(inliers - centre, full_matrices=False)[2][2]
+        offset = -float(normal @ centre)
+    if up_W is not None:
+        flip = normal @ up < 0
+    elif p_WCamera is not None:
+        flip = normal @ np.asarray(p_WCamera, dtype=float) + offset < 0
+    else:
+        flip = False
+    if flip:
+        normal, offset = -normal, -offset
+    if up_W is not None and np.degrees(np.arccos(np.clip(normal @ up, -1, 1))) > max_tilt_deg:
+        raise PerceptionError(f"table plane: refined normal {normal.round(3).tolist()} is more than {max_tilt_deg} deg from up_W")
+    fraction = float(np.mean(np.abs(p @ normal + offset) < distance))
+    return TablePlane(normal_W=normal, offset=float(offset), inlier_fraction=fraction)
+
+
+def cluster_points(p_W: np.ndarray, voxel: float) -> tuple[np.ndarray, int]:
+    """Label each point of ``p_W (N, 3)`` by the 26-connected component of its
+    ``voxel``-sized voxel. Returns ``(labels (N,) int, number of components)``."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    keys = np.floor(np.asarray(p_W) / voxel).astype(np.int64)
+    if len(keys) == 0:
+        return np.zeros(0, dtype=np.int64), 0
+    keys -= keys.min(axis=0) - 1
+    dims = keys.max(axis=0) + 2
+    lin = (keys[:, 0] * dims[1] + keys[:, 1]) * dims[2] + keys[:, 2]
+    occupied, point_voxel = np.unique(lin, return_inverse=True)
+    point_voxel = point_voxel.reshape(-1)
+    rows, cols = [], []
+    for dx in (-1, 0, 1):
+        for dy in (-1, 0, 1):
+            for dz in (-1, 0, 1):
+                step = (dx * dims[1] + dy) * dims[2] + dz
+                if step <= 0:
+                    continue  # each neighbour pair once
+                j = np.searchsorted(occupied, occupied + step)
+                j = np.minimum(j, len(occupied) - 1)
+                hit = occupied[j] == occupied + step
+                rows.append(np.nonzero(hit)[0])
+                cols.append(j[hit])
+    r, c = np.concatenate(rows), np.concatenate(cols)
+    graph = coo_matrix((np.ones(len(r), dtype=np.int8), (r, c)), shape=(len(occupied),) * 2)
+    count, voxel_label = connected_components(graph, directed=False)
+    return voxel_label[point_voxel], int(count)
+
+
+_MIN_SUPPORT_POINTS = 5  # points within support_gap of the table that make a cluster 'resting on it'
+
+
+def _cluster_with_attachment(p_W: np.ndarray, height: np.ndarray, config: SegmenterConfig) -> np.ndarray:
+    """Cluster labels (N,) int, -1 = none. Clusters are found among the points at
+    least ``core_height`` above the table (clear of the table's depth noise); those
+    of ``min_cluster_voxels`` or more keep, and lower points join the cluster of the
+    nearest core point within ``attach_distance`` (an object's bottom rim)."""
+    from scipy.spatial import cKDTree
+
+    labels = np.full(len(p_W), -1, dtype=np.int64)
+    core = np.flatnonzero(height >= config.core_height)
+    if len(core) == 0:
+        return labels
+    core_labels, count = cluster_points(p_W[core], config.cluster_voxel)
+    keys = np.floor(p_W[core] / config.cluster_voxel).astype(np.int64)
+    voxel_ids = np.unique(np.column_stack([core_labels, keys]), axis=0)[:, 0]
+    big = np.bincount(voxel_ids, minlength=count) >= config.min_cluster_voxels
+    renumber = np.full(count, -1)
+    renumber[big] = np.arange(int(big.sum()))
+    labels[core] = renumber[core_labels]
+    seeds = core[labels[core] >= 0]
+    low = np.flatnonzero(height < config.core_height)
+    if len(seeds) and len(low):
+        dist, j = cKDTree(p_W[seeds]).query(p_W[low], distance_upper_bound=config.attach_distance)
+        hit = np.isfinite(dist)
+        labels[low[hit]] = labels[seeds[j[hit]]]
+    return labels
+
+
+def segment_scene(view: CameraView, config: SegmenterConfig | None = None, *, rng: np.random.Generator,
+                  robot_mask_fn: RobotMaskFn | None = None, up_W: np.ndarray | None = (0.0, 0.0, 1.0)) -> SceneSegmentation:
+    """Segment the objects resting on the table in ``view`` (see the module docstring).
+
+    robot_mask_fn : ``p_W (N, 3) -> (N,) bool`` true where a point belongs to the robot
+    up_W : world 'up' when ``X_WC`` is known; ``None`` when the world is the camera frame
+    """
+    config = config or SegmenterConfig()
+    start = time.perf_counter()
+    cloud = world_cloud(view, depth_range=config.depth_range)
+    if config.workspace_W is not None:
+        lo, hi = np.asarray(config.workspace_W[:3]), np.asarray(config.workspace_W[3:])
+        inside = np.all((cloud.p_W >= lo) & (cloud.p_W <= hi), axis=1)
+        if not inside.any():
+            raise PerceptionError(f"no valid point lies inside workspace_W {config.workspace_W}")
+        cloud = cloud.select(inside)
+    # A uniform sample of pixels (not voxels): the table is the plane seen by the most
+    # pixels; voxels would favour far surfaces, which cover more area per pixel.
+    sample = rng.choice(len(cloud), size=min(len(cloud), config.plane_sample_points), replace=False)
+    table = fit_table_plane(cloud.p_W[sample], distance=config.plane_distance, iterations=config.plane_iterations, rng=rng,
+                            up_W=up_W, max_tilt_deg=config.plane_max_tilt_deg, p_WCamera=view.X_WC[:3, 3])
+    height = table.height(cloud.p_W)
+    keep = (height > config.min_height) & (height < config.max_height)
+    if robot_mask_fn is not None and keep.any():
+        is_robot = np.asarray(robot_mask_fn(cloud.p_W[keep]), dtype=bool)
+        if is_robot.shape != (int(keep.sum()),):
+            raise PerceptionError(f"robot_mask_fn must return one bool per point, got shape {is_robot.shape}")
+        keep[np.flatnonzero(keep)[is_robot]] = False
+    above, above_height = cloud.select(keep), height[keep]
+    labels = _cluster_with_attachment(above.p_W, above_height, config)
+    shape = (view.intrinsics.height, view.intrinsics.width)
+    segments: list[Segment] = []
+    order = np.argsort(labels, kind="stable")
+    bounds = np.searchsorted(labels[order], np.arange(labels.max(initial=-1) + 2))
+    for k in range(len(bounds) - 1):
+        members = order[bounds[k]:bounds[k + 1]]
+        if (config.support_gap is not None
+                and np.count_nonzero(above_height[members] < config.support_gap) < _MIN_SUPPORT_POINTS):
+            continue  # floats above the table: held object or robot link
+        segments.append(Segment(id=len(segments), mask=np.zeros(0, bool), cloud=above.select(members)))
+    raw = [pixels_to_mask(s.cloud.pixels, shape) for s in segments]
+    claimed = np.zeros(shape, dtype=np.int32)
+    for i, m in enumerate(raw):
+        claimed[m] = i + 1
+    for i, (segment, m) in enumerate(zip(segments, raw)):
+        if config.closing_px > 1:
+            import cv2
+
+            kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (config.closing_px, config.closing_px))
+            m = cv2.morphologyEx(m.astype(np.uint8), cv2.MORPH_CLOSE, kernel).astype(bool)
+            m &= (claimed == 0) | (claimed == i + 1)
+        segment.mask = m
+        if config.describe:
+            segment.descriptors = describe_object(segment.cloud, table.normal_W, table.offset, view.color, m)
+    seconds = time.perf_counter() - start
+    log.info("segment_scene: %d segments from %d above-table points in %.2f s", len(segments), len(above), seconds)
+    return SceneSegmentation(table=table, segments=segments, seconds=seconds)

@@ -1,0 +1,220 @@
+"""Table plane, clustering, descriptors and the offline segmenter
+(drake_twin.perception.segment, .descriptors), on analytic ray-cast scenes and
+on the real M2T2 scenes when ../shared/data is present."""
+
+import numpy as np
+import pytest
+
+from drake_twin.config import load_config
+from drake_twin.episode import CameraInfo, CameraView
+from drake_twin.errors import ConfigError
+from drake_twin.geometry import CameraIntrinsics, look_at
+from drake_twin.paths import data_dir
+from drake_twin.perception.cloud import Cloud, PerceptionError, world_cloud
+from drake_twin.perception.descriptors import COLOUR_NAMES, describe_object, name_colour
+from drake_twin.perception.segment import SegmenterConfig, cluster_points, fit_table_plane, segment_scene
+
+# ---------------------------------------------------------------- ray casting
+
+
+def _hit_box(o, d, lo, hi):
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t1, t2 = (np.asarray(lo) - o) / d, (np.asarray(hi) - o) / d
+    t_near = np.nanmax(np.minimum(t1, t2), axis=1)
+    t_far = np.nanmin(np.maximum(t1, t2), axis=1)
+    return np.where((t_near <= t_far) & (t_near > 0), t_near, np.inf)
+
+
+def _hit_sphere(o, d, c, r):
+    oc = o - c
+    a = np.einsum("ij,ij->i", d, d)  # rays are not unit: z_C = 1
+    b = np.einsum("ij,ij->i", d, oc)
+    disc = b * b - a * (np.einsum("ij,ij->i", oc, oc) - r * r)
+    t = (-b - np.sqrt(np.maximum(disc, 0))) / a
+    return np.where((disc >= 0) & (t > 0), t, np.inf)
+
+
+def _hit_cylinder(o, d, c, r, z0, z1):
+    oc = o[:, :2] - c
+    a = np.sum(d[:, :2] ** 2, axis=1)
+    b = np.sum(d[:, :2] * oc, axis=1)
+    disc = b * b - a * (np.sum(oc * oc, axis=1) - r * r)
+    t_side = (-b - np.sqrt(np.maximum(disc, 0))) / np.maximum(a, 1e-12)
+    z = o[:, 2] + t_side * d[:, 2]
+    t_side = np.where((disc >= 0) & (t_side > 0) & (z >= z0) & (z <= z1), t_side, np.inf)
+    t_cap = (z1 - o[:, 2]) / d[:, 2]
+    xy = o[:, :2] + t_cap[:, None] * d[:, :2]
+    t_cap = np.where((t_cap > 0) & (np.sum((xy - c) ** 2, axis=1) <= r * r), t_cap, np.inf)
+    return np.minimum(t_side, t_cap)
+
+
+def _render(X_WC, shapes, *, size=(160, 120), f=140.0, table=True, noise=0.0, rng=None):
+    """Depth (metres) and label image of ``shapes`` [(kind, params, rgb)] on the
+    table z = 0, seen by a pinhole camera at X_WC. Label 0 = table / nothing."""
+    w, h = size
+    K = CameraIntrinsics(w, h, f, f, (w - 1) / 2, (h - 1) / 2)
+    v, u = np.mgrid[0:h, 0:w]
+    d_C = np.stack([(u - K.cx) / K.fx, (v - K.cy) / K.fy, np.ones((h, w))], axis=-1).reshape(-1, 3)
+    d = d_C @ X_WC[:3, :3].T
+    o = np.broadcast_to(X_WC[:3, 3], d.shape)
+    ts = [np.where(d[:, 2] < 0, -o[:, 2] / d[:, 2], np.inf) if table else np.full(len(d), np.inf)]
+    colors = [(150, 110, 70)]
+    for kind, p, rgb in shapes:
+        ts.append({"box": _hit_box, "sphere": _hit_sphere, "cylinder": _hit_cylinder}[kind](o, d, *p))
+        colors.append(rgb)
+    ts = np.stack(ts)
+    label = np.argmin(ts, axis=0)
+    t = ts[label, np.arange(len(d))]  # ray z_C = 1, so t is the depth
+    depth = np.where(np.isfinite(t), t, np.nan).reshape(h, w)
+    if noise:
+        depth = depth + rng.normal(0, noise, depth.shape)
+    color = np.asarray(colors, np.uint8)[label].reshape(h, w, 3)
+    label = np.where(np.isfinite(t), label, 0).reshape(h, w)
+    camera = CameraInfo(intrinsics=K, X_WC=X_WC, depth_scale=1.0, depth_file="depth.npy")
+    return CameraView(color=color, depth=depth.astype(np.float32), camera=camera), label
+
+
+def _oblique_camera(target=(0.0, 0.0, 0.03), distance=0.6, elevation_deg=45.0):
+    e = np.radians(elevation_deg)
+    eye = np.asarray(target) + distance * np.array([-np.cos(e), 0.0, np.sin(e)])
+    return look_at(eye, target)
+
+
+# ---------------------------------------------------------------- table plane
+
+
+def test_ransac_recovers_tilted_table_in_clutter():
+    rng = np.random.default_rng(0)
+    R = np.array([[1, 0, 0], [0, np.cos(0.1), -np.sin(0.1)], [0, np.sin(0.1), np.cos(0.1)]])  # table tilted 5.7 deg
+    n_true = R[:, 2]
+    table = rng.uniform(-0.4, 0.4, (6000, 2))
+    p_table = np.column_stack([table, rng.normal(0, 0.002, 6000)]) @ R.T + [0, 0, 0.7]
+    clutter = rng.uniform([-0.3, -0.3, 0.75], [0.3, 0.3, 1.0], (3000, 3))  # a third of the points off the plane
+    plane = fit_table_plane(np.vstack([p_table, clutter]), distance=0.008, iterations=300, rng=rng, up_W=(0, 0, 1))
+    # 6000 inliers with 2 mm noise: least squares leaves ~2e-3/sqrt(6000) m and
+    # ~0.005 deg; 1 mm and 0.5 deg (the required accuracy) are generous.
+    assert np.degrees(np.arccos(plane.normal_W @ n_true)) < 0.5
+    assert abs(plane.height(np.array([[0.0, 0.0, 0.7]]))[0]) < 1e-3
+    assert plane.inlier_fraction == pytest.approx(6000 / 9000, abs=0.02)
+
+
+def test_ransac_rejects_a_wall_when_up_is_known():
+    rng = np.random.default_rng(1)
+    wall = np.column_stack([rng.normal(0, 0.001, 5000), rng.uniform(-1, 1, (5000, 2))])  # plane x = 0
+    floor = np.column_stack([rng.uniform(-1, 1, (2000, 2)), rng.normal(0, 0.001, 2000)])
+    plane = fit_table_plane(np.vstack([wall, floor]), distance=0.005, iterations=300, rng=rng, up_W=(0, 0, 1))
+    assert plane.normal_W[2] > np.cos(np.radians(0.5))  # the floor wins although the wall has more points
+    with pytest.raises(PerceptionError, match="no plane within 20"):
+        fit_table_plane(wall, distance=0.005, iterations=100, rng=rng, up_W=(0, 0, 1))
+
+
+def test_ransac_on_rendered_scene():
+    rng = np.random.default_rng(2)
+    boxes = [("box", ((0.0, -0.05, 0), (0.08, 0.05, 0.1)), (200, 30, 30))]
+    view, _ = _render(_oblique_camera(), boxes, noise=0.001, rng=rng)
+    cloud = world_cloud(view)
+    plane = fit_table_plane(cloud.p_W, distance=0.005, iterations=300, rng=rng)
+    # 1 mm depth noise over ~15k table pixels: sub-mm offset, < 0.5 deg tilt (brief's accuracy)
+    assert np.degrees(np.arccos(plane.normal_W[2])) < 0.5
+    assert abs(plane.offset) < 1e-3
+
+
+# ---------------------------------------------------------------- clustering
+
+
+def test_clustering_separates_boxes_two_centimetres_apart():
+    rng = np.random.default_rng(3)
+    shapes = [("box", ((-0.05, -0.07, 0), (0.05, -0.01, 0.06)), (220, 40, 40)),
+              ("box", ((-0.05, 0.01, 0), (0.05, 0.07, 0.06)), (40, 60, 220))]  # 2 cm gap in y
+    view, label = _render(_oblique_camera(distance=0.7), shapes, noise=0.0005, rng=rng)
+    cfg = load_config(SegmenterConfig, "cluster_voxel: 0.008\nmin_cluster_voxels: 10\nclosing_px: 0")
+    result = segment_scene(view, cfg, rng=rng)
+    assert len(result.segments) == 2
+    for k in (1, 2):
+        truth = label == k
+        iou = max((s.mask & truth).sum() / (s.mask | truth).sum() for s in result.segments)
+        # the only pixels lost are those within min_height + attach distance of the table on the sides
+        assert iou > 0.9
+    colours = sorted(s.descriptors.colour for s in result.segments)
+    assert colours == ["blue", "red"]
+
+
+def test_cluster_points_counts_components():
+    a = np.random.default_rng(4).uniform(0, 0.05, (500, 3))
+    labels, count = cluster_points(np.vstack([a, a + [0.2, 0, 0]]), 0.01)
+    assert count == 2  # 15 cm gap >> one voxel: exactly two components
+    assert len(set(labels[:500])) == 1 and labels[0] != labels[-1]
+
+
+# ---------------------------------------------------------------- descriptors
+
+
+def _seen_cloud(shapes, rng, elevation_deg=45.0):
+    view, label = _render(_oblique_camera(elevation_deg=elevation_deg), shapes, size=(200, 150), f=200.0,
+                          noise=0.0005, rng=rng)
+    cloud = world_cloud(view, label > 0)
+    return cloud, label > 0, view.color
+
+
+OPEN_BOX = [  # 12 x 10 x 8 cm, 5 mm walls, open at the top
+    ("box", ((-0.06, -0.05, 0.0), (0.06, 0.05, 0.005)), (230, 230, 230)),
+    ("box", ((-0.06, -0.05, 0.0), (-0.055, 0.05, 0.08)), (230, 230, 230)),
+    ("box", ((0.055, -0.05, 0.0), (0.06, 0.05, 0.08)), (230, 230, 230)),
+    ("box", ((-0.06, -0.05, 0.0), (0.06, -0.045, 0.08)), (230, 230, 230)),
+    ("box", ((-0.06, 0.045, 0.0), (0.06, 0.05, 0.08)), (230, 230, 230)),
+]
+BANANA = [("sphere", ((0.09 * np.sin(a), 0.09 * (1 - np.cos(a)) - 0.03, 0.018), 0.018), (240, 210, 40))
+          for a in np.linspace(-1.0, 1.0, 15)]  # an arc of 36 mm balls, 18 cm long, bowed 4 cm
+
+
+# Size tolerance: 1 cm covers pixel quantisation (~3 mm at 0.6 m) and noise; the
+# sphere's back half is unseen from 45 deg, so its footprint is ~2 cm short in one axis.
+@pytest.mark.parametrize("shapes, expected, size, tol", [
+    ([("box", ((-0.05, -0.04, 0), (0.05, 0.04, 0.06)), (200, 30, 30))], "box", (0.10, 0.08, 0.06), 0.01),
+    ([("cylinder", ((0.0, 0.0), 0.035, 0.0, 0.1), (30, 60, 200))], "cylinder", (0.07, 0.07, 0.10), 0.01),
+    ([("sphere", ((0.0, 0.0, 0.04), 0.04), (30, 180, 40))], "sphere", (0.08, 0.08, 0.08), 0.025),
+    (BANANA, "elongated", (0.18, 0.076, 0.036), 0.01),
+    (OPEN_BOX, "container", (0.12, 0.10, 0.08), 0.01),
+], ids=["box", "cylinder", "sphere", "banana", "open_box"])
+def test_shape_classes_on_rendered_clouds(shapes, expected, size, tol):
+    rng = np.random.default_rng(5)
+    cloud, mask, color = _seen_cloud(shapes, rng)
+    d = describe_object(cloud, np.array([0.0, 0.0, 1.0]), 0.0, color, mask)
+    assert d.shape == expected, d.features
+    assert np.allclose(d.extents, size, atol=tol), d.extents
+    assert d.height == pytest.approx(size[2], abs=0.005)  # the top is seen: noise + 1 pixel
+
+
+@pytest.mark.parametrize("rgb, name", [
+    ((220, 30, 30), "red"), ((240, 140, 20), "orange"), ((235, 220, 40), "yellow"), ((40, 170, 60), "green"),
+    ((30, 60, 210), "blue"), ((130, 40, 190), "purple"), ((240, 120, 200), "pink"), ((120, 70, 30), "brown"),
+    ((245, 245, 245), "white"), ((128, 128, 128), "grey"), ((15, 15, 20), "black"),
+])
+def test_colour_names_of_hsv_patches(rgb, name):
+    rng = np.random.default_rng(6)
+    patch = np.clip(np.asarray(rgb) + rng.normal(0, 6, (400, 3)), 0, 255).astype(np.uint8)  # sensor-like noise
+    dominant, hist = name_colour(patch)
+    assert dominant == name
+    assert hist[name] > 0.8  # noise of 6/255 moves few pixels across a palette border
+    assert sum(hist.values()) == pytest.approx(1.0, abs=1e-9) and set(hist) == set(COLOUR_NAMES)
+
+
+# ---------------------------------------------------------------- bad input
+
+
+def test_bad_inputs_raise_clear_errors():
+    with pytest.raises(ConfigError, match="unknown key 'min_hieght'"):
+        load_config(SegmenterConfig, "min_hieght: 0.01")
+    with pytest.raises(ConfigError, match="min_height <= core_height"):
+        load_config(SegmenterConfig, "min_height: 0.05\ncore_height: 0.02")
+    with pytest.raises(PerceptionError, match="need at least 5 points"):
+        describe_object(Cloud(np.zeros((2, 3)), np.zeros((2, 3), np.uint8), np.zeros((2, 2), int)), np.array([0, 0, 1.0]), 0.0)
+    with pytest.raises(PerceptionError, match="no pixels to name"):
+        name_colour(np.zeros((0, 3), np.uint8))
+    view, _ = _render(_oblique_camera(), [])
+    view.depth = np.full_like(view.depth, np.nan)
+    with pytest.raises(PerceptionError, match="no pixel in the image has valid depth"):
+        segment_scene(view, rng=np.random.default_rng(0))
+    view, _ = _render(_oblique_camera(), [("box", ((0, 0, 0), (0.05, 0.05, 0.05)), (0, 0, 0))])
+    with pytest.raises(PerceptionError, match="robot_mask_fn must return one bool per point"):
+        segment_scene(view, rng=np.random.default_rng(0), robot_mask_fn=lambda p: np.zeros(3, bool))
