@@ -8,6 +8,8 @@ from __future__ import annotations
 import json
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from drake_twin.cli import main
 from drake_twin.errors import InstructionParseError
@@ -226,3 +228,35 @@ def test_cli_parse_bad_sentence_exits_nonzero_without_traceback(capsys):
     assert captured.out == ""
     assert 'cannot parse instruction "pick up the banana"' in captured.err
     assert "Traceback" not in captured.err
+
+
+_NOUNS = ["banana", "lemon", "cup", "mug", "bottle", "apple", "bowl", "basket", "plate", "box", "can", "tray"]
+
+
+@settings(max_examples=150, deadline=None)
+@given(
+    verb=st.sampled_from(["put", "place", "move", "drop", "set", "lay", "insert"]),
+    art1=st.sampled_from(["the ", "a ", "an ", ""]),
+    art2=st.sampled_from(["the ", "a ", ""]),
+    colour1=st.sampled_from([None, "red", "blue", "white", "yellow"]),
+    colour2=st.sampled_from([None, "green", "black", "brown"]),
+    nouns=st.lists(st.sampled_from(_NOUNS), min_size=2, max_size=2, unique=True),
+    prep=st.sampled_from([("into", "in"), ("inside", "in"), ("in", "in"), ("inside of", "in"), ("onto", "on"),
+                          ("on top of", "on"), ("on", "on"), ("upon", "on")]),
+    orientation=st.sampled_from([("", "any"), (" upright", "upright"), (" upside down", "upside_down"),
+                                 (" with its opening facing down", "upside_down"), (" right side up", "upright")]),
+    upper=st.booleans(),
+    end=st.sampled_from(["", ".", "!", " ."]),
+)
+def test_generated_sentences_parse_to_their_parts(verb, art1, art2, colour1, colour2, nouns, prep, orientation,
+                                                  upper, end):
+    """Sentences generated from the grammar parse back to the parts they were built from."""
+    obj = f"{art1}{colour1 + ' ' if colour1 else ''}{nouns[0]}"
+    target = f"{art2}{colour2 + ' ' if colour2 else ''}{nouns[1]}"
+    sentence = f"{verb} {obj}{orientation[0]} {prep[0]}  {target}{end}"
+    if upper:
+        sentence = sentence.upper()
+    spec = parse_instruction(sentence)
+    assert _key(spec.manipulated) == R(nouns[0], colour1)
+    assert [_key(t) for t in spec.targets] == [R(nouns[1], colour2)]
+    assert (spec.relation, spec.orientation) == (prep[1], orientation[1])

@@ -8,14 +8,13 @@ numerical slack in a protocol. Timings get generous bounds that only tell
 from __future__ import annotations
 
 import base64
-import io
 import logging
 import socket
 import time
 
+import cv2
 import numpy as np
 import pytest
-from PIL import Image
 
 from drake_twin.config import load_config
 from drake_twin.errors import AdapterUnavailableError, ConfigError, InstructionParseError, VLMError
@@ -52,10 +51,19 @@ def _client(server: FakeVLMServer, *, environ=ENV, **overrides) -> OpenAIChatCli
     return OpenAIChatClient(VLMConfig(**cfg), environ=environ)
 
 
+def _decode_png(data: bytes) -> np.ndarray:
+    """Decode with OpenCV (an independent PNG reader), back to RGB / RGBA order."""
+    img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
+    assert img is not None, "OpenCV could not decode the PNG"
+    if img.ndim == 3:
+        img = cv2.cvtColor(img, cv2.COLOR_BGR2RGB if img.shape[2] == 3 else cv2.COLOR_BGRA2RGBA)
+    return img
+
+
 def _decode_data_url(url: str) -> np.ndarray:
     prefix = "data:image/png;base64,"
     assert url.startswith(prefix)
-    return np.asarray(Image.open(io.BytesIO(base64.b64decode(url[len(prefix):]))))
+    return _decode_png(base64.b64decode(url[len(prefix):]))
 
 
 @pytest.fixture
@@ -222,9 +230,9 @@ def test_config_from_yaml_and_bad_values():
 def test_encode_png_round_trips_grey_rgba_and_float():
     rng = np.random.default_rng(1)
     for img in (_image(rng, (5, 7)), _image(rng, (5, 7, 4)), _image(rng, (1, 1, 3))):
-        np.testing.assert_array_equal(np.asarray(Image.open(io.BytesIO(encode_png(img)))), img)
+        np.testing.assert_array_equal(_decode_png(encode_png(img)), img)
     f = rng.random((4, 6, 3))
-    back = np.asarray(Image.open(io.BytesIO(encode_png(f)))).astype(float) / 255.0
+    back = _decode_png(encode_png(f)).astype(float) / 255.0
     np.testing.assert_allclose(back, f, atol=0.5 / 255 + 1e-12)  # 8-bit quantisation: half a step
     with pytest.raises(VLMError, match="must be"):
         encode_png(np.zeros((4, 4, 2), np.uint8))
