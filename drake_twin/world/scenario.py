@@ -106,7 +106,7 @@ class TableSpec:
     center_xy: tuple[float, float] = (0.35, 0.0)
     static_friction: float = 0.6
     dynamic_friction: float = 0.5
-    rgba: tuple[float, float, float, float] = (0.62, 0.5, 0.38, 1.0)
+    rgba: tuple[float, float, float, float] = (0.78, 0.76, 0.72, 1.0)  # light laminate
 
     def __post_init__(self):
         if min(self.size) <= 0:
