@@ -218,3 +218,31 @@ def test_bad_inputs_raise_clear_errors():
     view, _ = _render(_oblique_camera(), [("box", ((0, 0, 0), (0.05, 0.05, 0.05)), (0, 0, 0))])
     with pytest.raises(PerceptionError, match="robot_mask_fn must return one bool per point"):
         segment_scene(view, rng=np.random.default_rng(0), robot_mask_fn=lambda p: np.zeros(3, bool))
+
+
+# ---------------------------------------------------------------- real M2T2 scene
+
+
+@pytest.mark.needs_data
+def test_real_m2t2_scene_01_iou():
+    if not (data_dir() / "m2t2_real_world" / "01").is_dir():
+        pytest.skip(f"M2T2 real scenes not found under {data_dir()} (set DRAKE_TWIN_DATA)")
+    import dataclasses
+
+    from drake_twin.perception.real_data import load_m2t2_scene, m2t2_robot_mask_fn, match_masks_iou
+
+    capture = load_m2t2_scene("01")
+    cfg = dataclasses.replace(SegmenterConfig(), workspace_W=tuple(capture.workspace_W))
+    result = segment_scene(capture.episode.view, cfg, rng=np.random.default_rng(0),
+                           robot_mask_fn=m2t2_robot_mask_fn(capture.episode.robot_state.X_WG))
+    # the table is z ~ -3 mm in the robot base frame (SOURCE.txt: table at z ~ 0)
+    assert np.degrees(np.arccos(result.table.normal_W[2])) < 1.0
+    assert abs(result.table.offset) < 0.01
+    ious = match_masks_iou(capture.instance_masks, [s.mask for s in result.segments])
+    # measured 0.755 over 8 objects (benchmarks/results/segmentation.md); 0.05 margin
+    # for GrabCut / RANSAC differences across OpenCV and BLAS builds
+    assert np.mean(list(ious.values())) > 0.70, ious
+    assert ious["toy_plane"] > 0.8  # the four labelled parts come out as one object
+    # the granola box held in the gripper is not a table object
+    held = capture.held_masks["obj_9"]
+    assert max((s.mask & held).sum() / max(held.sum(), 1) for s in result.segments) < 0.1

@@ -9,12 +9,16 @@ Steps of :func:`segment_scene`:
    With ``up_W=None`` (camera pose unknown) any plane is accepted and its normal
    is turned towards the camera.
 3. Points between ``min_height`` and ``max_height`` above the plane, minus those
-   ``robot_mask_fn`` calls robot, are grouped by 26-connectivity of occupied
-   ``cluster_voxel`` voxels (connected components on the sparse voxel set).
+   ``robot_mask_fn`` calls robot, are kept. Those above ``core_height`` (clear of the
+   table's depth noise) are clustered: ``cluster_voxel`` voxel means closer than
+   ``cluster_distance`` are linked (connected components of that graph); lower
+   points join the nearest core cluster within ``attach_distance``.
 4. Clusters of at least ``min_cluster_voxels`` whose lowest points come within
    ``support_gap`` of the table are table objects (held objects and arm links float
    and are dropped). Each becomes a :class:`Segment`: its points' pixels form the
-   mask, closed morphologically with a ``closing_px`` kernel.
+   mask, closed morphologically with a ``closing_px`` kernel, then (``grabcut_iterations``
+   > 0) snapped to colour edges by GrabCut: on the M2T2 captures depth and colour
+   are misregistered by several pixels, and this lifted the mean IoU by ~0.03.
 """
 
 from __future__ import annotations
@@ -52,14 +56,17 @@ class SegmenterConfig:
     core_height: float = 0.02
     attach_distance: float = 0.015
     max_height: float = 0.6
-    cluster_voxel: float = 0.01
-    min_cluster_voxels: int = 20
+    cluster_voxel: float = 0.005
+    cluster_distance: float = 0.012
+    min_cluster_voxels: int = 60
     support_gap: float | None = 0.03  # None: keep clusters that float (e.g. a camera straight above)
     closing_px: int = 5
+    grabcut_iterations: int = 3  # > 0: snap each mask to colour edges (depth and colour may be misregistered)
+    grabcut_margin_px: int = 15
     describe: bool = True
 
     def __post_init__(self) -> None:
-        for name in ("plane_distance", "attach_distance", "cluster_voxel", "max_height"):
+        for name in ("plane_distance", "attach_distance", "cluster_distance", "cluster_voxel", "max_height"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)!r}")
         if not 0 <= self.min_height <= self.core_height < self.max_height:
@@ -147,34 +154,26 @@ def fit_table_plane(p_W: np.ndarray, *, distance: float, iterations: int, rng: n
     return TablePlane(normal_W=normal, offset=float(offset), inlier_fraction=fraction)
 
 
-def cluster_points(p_W: np.ndarray, voxel: float) -> tuple[np.ndarray, int]:
-    """Label each point of ``p_W (N, 3)`` by the 26-connected component of its
-    ``voxel``-sized voxel. Returns ``(labels (N,) int, number of components)``."""
+def cluster_points(p_W: np.ndarray, voxel: float, distance: float | None = None) -> tuple[np.ndarray, int]:
+    """Euclidean clusters of ``p_W (N, 3)``: points are reduced to their ``voxel``
+    means, means closer than ``distance`` (default ``1.5 * voxel``) are linked, and
+    each point takes the connected component of its voxel.
+    Returns ``(labels (N,) int, number of components)``."""
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
+    from scipy.spatial import cKDTree
 
-    keys = np.floor(np.asarray(p_W) / voxel).astype(np.int64)
-    if len(keys) == 0:
+    p = np.asarray(p_W, dtype=float).reshape(-1, 3)
+    if len(p) == 0:
         return np.zeros(0, dtype=np.int64), 0
-    keys -= keys.min(axis=0) - 1
-    dims = keys.max(axis=0) + 2
-    lin = (keys[:, 0] * dims[1] + keys[:, 1]) * dims[2] + keys[:, 2]
-    occupied, point_voxel = np.unique(lin, return_inverse=True)
+    keys = np.floor(p / voxel).astype(np.int64)
+    _, point_voxel, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
     point_voxel = point_voxel.reshape(-1)
-    rows, cols = [], []
-    for dx in (-1, 0, 1):
-        for dy in (-1, 0, 1):
-            for dz in (-1, 0, 1):
-                step = (dx * dims[1] + dy) * dims[2] + dz
-                if step <= 0:
-                    continue  # each neighbour pair once
-                j = np.searchsorted(occupied, occupied + step)
-                j = np.minimum(j, len(occupied) - 1)
-                hit = occupied[j] == occupied + step
-                rows.append(np.nonzero(hit)[0])
-                cols.append(j[hit])
-    r, c = np.concatenate(rows), np.concatenate(cols)
-    graph = coo_matrix((np.ones(len(r), dtype=np.int8), (r, c)), shape=(len(occupied),) * 2)
+    means = np.zeros((len(counts), 3))
+    np.add.at(means, point_voxel, p)
+    means /= counts[:, None]
+    pairs = cKDTree(means).query_pairs(distance or 1.5 * voxel, output_type="ndarray")
+    graph = coo_matrix((np.ones(len(pairs), dtype=np.int8), (pairs[:, 0], pairs[:, 1])), shape=(len(means),) * 2)
     count, voxel_label = connected_components(graph, directed=False)
     return voxel_label[point_voxel], int(count)
 
@@ -193,7 +192,7 @@ def _cluster_with_attachment(p_W: np.ndarray, height: np.ndarray, config: Segmen
     core = np.flatnonzero(height >= config.core_height)
     if len(core) == 0:
         return labels
-    core_labels, count = cluster_points(p_W[core], config.cluster_voxel)
+    core_labels, count = cluster_points(p_W[core], config.cluster_voxel, config.cluster_distance)
     keys = np.floor(p_W[core] / config.cluster_voxel).astype(np.int64)
     voxel_ids = np.unique(np.column_stack([core_labels, keys]), axis=0)[:, 0]
     big = np.bincount(voxel_ids, minlength=count) >= config.min_cluster_voxels
@@ -207,6 +206,37 @@ def _cluster_with_attachment(p_W: np.ndarray, height: np.ndarray, config: Segmen
         hit = np.isfinite(dist)
         labels[low[hit]] = labels[seeds[j[hit]]]
     return labels
+
+
+def _grabcut(color: np.ndarray, mask: np.ndarray, iterations: int, margin: int) -> np.ndarray:
+    """Refine ``mask`` by GrabCut in its bounding box grown by ``margin`` pixels: the
+    eroded mask is sure foreground, the mask probable foreground, a ``margin`` ring
+    probable background, the rest of the box sure background."""
+    import cv2
+
+    v, u = np.nonzero(mask)
+    if len(v) < 20:
+        return mask
+    h, w = mask.shape
+    v0, v1 = max(0, v.min() - 2 * margin), min(h, v.max() + 2 * margin + 1)
+    u0, u1 = max(0, u.min() - 2 * margin), min(w, u.max() + 2 * margin + 1)
+    m = mask[v0:v1, u0:u1].astype(np.uint8)
+    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * margin + 1, 2 * margin + 1))
+    ring = cv2.dilate(m, kernel)
+    sure = cv2.erode(m, kernel)
+    labels = np.full(m.shape, cv2.GC_BGD, np.uint8)
+    labels[ring > 0] = cv2.GC_PR_BGD
+    labels[m > 0] = cv2.GC_PR_FGD
+    labels[sure > 0] = cv2.GC_FGD
+    crop = np.ascontiguousarray(color[v0:v1, u0:u1, ::-1])
+    bgd, fgd = np.zeros((1, 65)), np.zeros((1, 65))
+    cv2.setRNGSeed(0)  # GrabCut's k-means initialisation: fixed, so results repeat
+    cv2.grabCut(crop, labels, None, bgd, fgd, iterations, cv2.GC_INIT_WITH_MASK)
+    out = np.zeros_like(mask)
+    out[v0:v1, u0:u1] = (labels == cv2.GC_FGD) | (labels == cv2.GC_PR_FGD)
+    # colour that cannot tell object from table (a brown box on wood) may lose most of
+    # the mask: then the depth mask is the better answer
+    return out if out.sum() >= 0.5 * mask.sum() else mask
 
 
 def segment_scene(view: CameraView, config: SegmenterConfig | None = None, *, rng: np.random.Generator,
@@ -259,6 +289,9 @@ def segment_scene(view: CameraView, config: SegmenterConfig | None = None, *, rn
 
             kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (config.closing_px, config.closing_px))
             m = cv2.morphologyEx(m.astype(np.uint8), cv2.MORPH_CLOSE, kernel).astype(bool)
+            m &= (claimed == 0) | (claimed == i + 1)
+        if config.grabcut_iterations > 0:
+            m = _grabcut(view.color, m, config.grabcut_iterations, config.grabcut_margin_px)
             m &= (claimed == 0) | (claimed == i + 1)
         segment.mask = m
         if config.describe:
