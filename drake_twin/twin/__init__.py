@@ -10,3 +10,13 @@ __all__ = [
     "MassProperties", "mass_properties",
     "convex_collision", "simplified_hull",
 ]
+
+# alignment of a source mesh to an observed cloud (drake_twin.twin.align, .render)
+from drake_twin.twin.align import (AlignConfig, AlignmentError, AlignmentResult, Observation, align_direct,
+                                   align_two_stage, boxes_exclude_fn)
+from drake_twin.twin.render import MeshRenderer
+
+__all__ += [
+    "AlignConfig", "AlignmentError", "AlignmentResult", "Observation", "align_two_stage", "align_direct",
+    "boxes_exclude_fn", "MeshRenderer",
+]

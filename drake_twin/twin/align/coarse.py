@@ -1,0 +1,222 @@
+"""Coarse stage: render the mesh at rotation hypotheses and compare with the observation.
+
+The observation is resampled into a *virtual crop camera* V: same centre of
+projection as the Episode camera C, optical axis through the object's observed
+centroid, focal length chosen so the object fills the ``render_size`` image. (A
+plain pixel crop would put the principal point outside the image, which Drake's
+CameraInfo rejects.) The resampling is a pure-rotation homography, so it is exact
+up to nearest-pixel sampling; depths are re-expressed along V's axis.
+
+Each hypothesis (a rotation ``R_VO`` of the super-Fibonacci set) is placed so its
+rendered visible surface lands on the observed one: render, move the rendered
+visible centroid onto the observed centroid and rescale so the silhouette areas
+agree (``coarse_corrections`` times), then score
+``w_s IoU - w_d mean(min(|d_r - d_o|, tau)) / tau`` on pixels not excluded as robot
+or outside the Episode image. Colour (textured meshes) and DINOv2 features re-rank
+the ``appearance_top_k`` best.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from drake_twin.geometry import CameraIntrinsics, invert, make_transform, rotation_from_axis_angle, transform_points
+from drake_twin.twin.align.types import AlignConfig, ExcludeFn, Observation
+from drake_twin.twin.render import MeshRenderer
+
+__all__ = ["CropView", "make_crop", "CoarseResult", "coarse_search", "score_depth", "crop_points"]
+
+
+@dataclass
+class CropView:
+    """The observation resampled into the virtual camera V (all images ``(h, w)``)."""
+
+    intrinsics: CameraIntrinsics
+    X_WV: np.ndarray
+    mask: np.ndarray       # bool, the object (robot pixels removed)
+    depth: np.ndarray      # float32 metres along V's axis, NaN = no return
+    ignore: np.ndarray     # bool, robot or outside the Episode image: not compared
+    color: np.ndarray      # uint8 (h, w, 3)
+    rays: np.ndarray       # (h, w, 3) V-frame rays with z = 1
+
+    def points_V(self, depth: np.ndarray, select: np.ndarray) -> np.ndarray:
+        """V-frame points ``(N, 3)`` of ``depth`` at the pixels ``select``."""
+        return self.rays[select] * depth[select][:, None]
+
+
+def make_crop(obs: Observation, p_WP: np.ndarray, size: tuple[int, int], margin: float,
+              exclude_fn: ExcludeFn | None) -> CropView:
+    """Resample ``obs`` into a virtual camera looking at the centroid of ``p_WP`` (the
+    object's cloud, robot points already removed) with ``size = (w, h)`` pixels."""
+    view = obs.view
+    K = view.intrinsics
+    X_CW = invert(view.X_WC)
+    p_CP = transform_points(X_CW, p_WP)
+    z = p_CP.mean(axis=0)
+    z /= np.linalg.norm(z)
+    x = np.array([1.0, 0.0, 0.0]) - z[0] * z  # keep the image roll of camera C
+    x /= np.linalg.norm(x)
+    R_CV = np.column_stack([x, np.cross(z, x), z])
+    rays_C = p_CP / np.linalg.norm(p_CP, axis=1, keepdims=True)
+    theta = float(np.arccos(np.clip(rays_C @ z, -1.0, 1.0)).max())
+    w, h = size
+    f = (min(w, h) / 2.0 - 1.0) / np.tan(min(max(theta, 1e-3) * margin, 1.3))
+    K_V = CameraIntrinsics(w, h, f, f, (w - 1) / 2.0, (h - 1) / 2.0)
+
+    u, v = np.meshgrid(np.arange(w, dtype=float), np.arange(h, dtype=float))
+    rays_V = np.stack([(u - K_V.cx) / f, (v - K_V.cy) / f, np.ones_like(u)], axis=-1)
+    d_C = rays_V @ R_CV.T
+    uo = np.rint(K.fx * d_C[..., 0] / d_C[..., 2] + K.cx).astype(int)
+    vo = np.rint(K.fy * d_C[..., 1] / d_C[..., 2] + K.cy).astype(int)
+    inside = (d_C[..., 2] > 0) & (uo >= 0) & (uo < K.width) & (vo >= 0) & (vo < K.height)
+    uo, vo = np.where(inside, uo, 0), np.where(inside, vo, 0)
+    depth_o = np.where(inside, np.asarray(view.depth, dtype=np.float32)[vo, uo], np.nan)
+    p_C = np.stack([(uo - K.cx) / K.fx, (vo - K.cy) / K.fy, np.ones_like(depth_o)], axis=-1) * depth_o[..., None]
+    depth_V = (p_C @ R_CV)[..., 2].astype(np.float32)
+    depth_V[~(depth_V > 0)] = np.nan
+    mask = inside & np.asarray(obs.mask, dtype=bool)[vo, uo]
+    robot = np.zeros_like(mask)
+    has_depth = np.isfinite(depth_V)
+    if exclude_fn is not None and has_depth.any():
+        p_W = transform_points(view.X_WC, p_C[has_depth])
+        robot[has_depth] = np.asarray(exclude_fn(p_W), dtype=bool).reshape(-1)
+    color = np.asarray(view.color)[vo, uo]
+    X_WV = view.X_WC @ make_transform(R_CV)
+    return CropView(K_V, X_WV, mask & ~robot, depth_V, robot | ~inside, color, rays_V)
+
+
+def score_depth(depth_r: np.ndarray, crop: CropView, config: AlignConfig) -> float:
+    """Offline comparison of a rendered depth with the observed crop (higher is better)."""
+    valid = ~crop.ignore
+    rendered = np.isfinite(depth_r) & valid
+    observed = crop.mask & valid
+    union = np.count_nonzero(rendered | observed)
+    if union == 0:
+        return -np.inf
+    both = rendered & observed
+    iou = np.count_nonzero(both) / union
+    overlap = both & np.isfinite(crop.depth)
+    tau = config.depth_truncation
+    residual = float(np.minimum(np.abs(depth_r[overlap] - crop.depth[overlap]), tau).mean()) / tau if overlap.any() else 1.0
+    return config.silhouette_weight * iou - config.depth_weight * residual
+
+
+def crop_points(crop: CropView, depth: np.ndarray, *, observed: bool) -> np.ndarray:
+    """V-frame visible points of a rendered (or, with ``observed``, the observed) depth."""
+    select = np.isfinite(depth) & ~crop.ignore
+    if observed:
+        select &= crop.mask
+    return crop.points_V(depth, select)
+
+
+@dataclass
+class CoarseResult:
+    X_WO: np.ndarray
+    scale: float
+    score: float
+    scores: np.ndarray     # (num_rotations,) score of every grid hypothesis before the local search
+    renders: int
+
+
+def _render(renderer: MeshRenderer, crop: CropView, X_VO: np.ndarray, scale: float, radius: float) -> np.ndarray:
+    z = float(X_VO[2, 3])
+    near = max(1e-3, z - 3.0 * scale * radius)
+    return renderer.render_depth(invert(X_VO), crop.intrinsics, scale=scale, near=near, far=z + 3.0 * scale * radius)
+
+
+def _evaluate(renderer: MeshRenderer, crop: CropView, R_VO: np.ndarray, p_VO: np.ndarray, s: float,
+              radius_O: float, m_o: np.ndarray, A_o: int, corrections: int, config: AlignConfig):
+    """Render one hypothesis, correcting its translation and scale ``corrections`` times
+    (rendered visible centroid onto the observed one, silhouette areas equal).
+    Returns ``(score, X_VO, scale, renders)``."""
+    X_VO = make_transform(R_VO, p_VO)
+    score, renders = -np.inf, 0
+    for step in range(corrections + 1):
+        depth = _render(renderer, crop, X_VO, s, radius_O)
+        renders += 1
+        select = np.isfinite(depth) & ~crop.ignore
+        A_r = np.count_nonzero(select)
+        if A_r < 10:
+            return -np.inf, X_VO, s, renders
+        score = score_depth(depth, crop, config)
+        if step == corrections:
+            break
+        m_r = crop.points_V(depth, select).mean(axis=0)
+        k = float(np.clip(np.sqrt(A_o / A_r) * m_o[2] / m_r[2], 0.7, 1.4))
+        X_VO = make_transform(R_VO, m_o + k * (X_VO[:3, 3] - m_r))
+        s *= k
+    return score, X_VO, s, renders
+
+
+def coarse_search(renderer: MeshRenderer, rotations: np.ndarray, crop: CropView, scale0: float,
+                  center_O: np.ndarray, radius_O: float, config: AlignConfig, *, features=None,
+                  step: float | None = None) -> CoarseResult:
+    """Best hypothesis over ``rotations (n, 3, 3)`` (``R_VO``), then a local search around
+    the ``local_top_k`` best (axis perturbations of ``step``, halved ``local_iterations``
+    times; ``step`` defaults to half the grid's typical spacing). ``center_O`` /
+    ``radius_O``: the unit mesh's bounding-box centre and half-diagonal; ``scale0`` the
+    initial scale."""
+    m_o = crop_points(crop, crop.depth, observed=True).mean(axis=0)
+    A_o = np.count_nonzero(crop.mask & ~crop.ignore)
+    ray = m_o / np.linalg.norm(m_o)
+    poses, scales, scores = [], [], []
+    renders = 0
+    for R_VO in rotations:
+        p_VO = m_o + ray * 0.5 * scale0 * radius_O - R_VO @ (scale0 * center_O)
+        score, X_VO, s, n = _evaluate(renderer, crop, R_VO, p_VO, scale0, radius_O, m_o, A_o,
+                                      config.coarse_corrections, config)
+        renders += n
+        poses.append(X_VO), scales.append(s), scores.append(score)
+    grid_scores = np.asarray(scores)
+    if step is None:  # half the typical nearest-neighbour spacing of a uniform set of this size
+        step = 0.5 * 2.0 * (np.pi / len(rotations)) ** (1.0 / 3.0)
+    for i in np.argsort(-grid_scores)[: config.local_top_k]:
+        best = (scores[i], poses[i], scales[i])
+        delta = step
+        for _ in range(config.local_iterations):
+            improved = True
+            while improved:
+                improved = False
+                for axis in np.vstack([np.eye(3), -np.eye(3)]):
+                    R_VO = rotation_from_axis_angle(axis, delta) @ best[1][:3, :3]
+                    # keep the bounding-box centre where it was
+                    c_V = best[1][:3, :3] @ (best[2] * center_O) + best[1][:3, 3]
+                    score, X_VO, s, n = _evaluate(renderer, crop, R_VO, c_V - R_VO @ (best[2] * center_O), best[2],
+                                                  radius_O, m_o, A_o, 1, config)
+                    renders += n
+                    if score > best[0]:
+                        best, improved = (score, X_VO, s), True
+            delta /= 2.0
+        scores[i], poses[i], scales[i] = best
+    scores = np.asarray(scores)
+    order = np.argsort(-scores)
+    if features is not None or (renderer.textured and config.color_weight > 0):
+        order = _appearance_rerank(renderer, crop, order[: config.appearance_top_k], poses, scales, scores,
+                                   radius_O, config, features)
+    best_i = int(order[0])
+    return CoarseResult(crop.X_WV @ poses[best_i], float(scales[best_i]), float(scores[best_i]), grid_scores, renders)
+
+
+def _appearance_rerank(renderer, crop, top, poses, scales, scores, radius_O, config, features):
+    """Re-order the ``top`` hypotheses by score + colour agreement and/or DINOv2 similarity."""
+    totals, images = [], []
+    for i in top:
+        X_VO, s = poses[i], scales[i]
+        z = float(X_VO[2, 3])
+        color = renderer.render_color(invert(X_VO), crop.intrinsics, scale=s, near=max(1e-3, z - 3 * s * radius_O),
+                                      far=z + 3 * s * radius_O)
+        seen = np.isfinite(_render(renderer, crop, X_VO, s, radius_O))
+        images.append(np.where(seen[..., None], color, 0).astype(np.uint8))
+        total = scores[i]
+        both = crop.mask & ~crop.ignore & seen
+        if renderer.textured and config.color_weight > 0 and both.any():
+            diff = np.abs(color[both].astype(float) - crop.color[both].astype(float)).mean() / 255.0
+            total += config.color_weight * (1.0 - diff)
+        totals.append(total)
+    if features is not None:
+        observed = np.where(crop.mask[..., None], crop.color, 0).astype(np.uint8)
+        similarity = features.similarity(np.stack(images), observed)
+        totals = [t + config.feature_weight * float(c) for t, c in zip(totals, similarity)]
+    return np.asarray(top)[np.argsort(-np.asarray(totals))]

@@ -1,0 +1,151 @@
+"""The two alignment methods compared in the paper's Table I.
+
+* :func:`align_two_stage` — render-and-compare over rotation hypotheses (coarse),
+  then bounding-box scale of the two partial clouds and FPFH + RANSAC + point-to-plane
+  ICP from the model-side partial cloud (rendered at the coarse pose) to the observed one.
+* :func:`align_direct` — the baseline: FPFH + RANSAC + ICP of the whole mesh, sampled
+  at the bounding-box scale, straight onto the observed cloud.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+
+import numpy as np
+import trimesh
+
+from drake_twin.geometry import invert, make_transform, transform_points
+from drake_twin.twin.align.coarse import CropView, coarse_search, crop_points, make_crop, score_depth
+from drake_twin.twin.align.refine import auto_voxel, bbox_scale_ratio, evaluate, register, sorted_extents
+from drake_twin.twin.align.rotations import super_fibonacci_rotations
+from drake_twin.twin.align.types import (AlignConfig, AlignmentError, AlignmentResult, Observation, as_exclude_fn,
+                                         check_mesh)
+from drake_twin.twin.render import MeshRenderer
+
+__all__ = ["align_two_stage", "align_direct", "initial_scale"]
+
+_LOG = logging.getLogger(__name__)
+
+
+def _observed_cloud(observation: Observation, exclude_fn) -> tuple[Observation, np.ndarray]:
+    obs = observation.validated()
+    p_WP = obs.p_WP
+    if exclude_fn is not None:
+        p_WP = p_WP[~np.asarray(exclude_fn(p_WP), dtype=bool).reshape(-1)]
+        if len(p_WP) < 30:
+            raise AlignmentError(f"only {len(p_WP)} object points remain after removing the robot's (needs >= 30)")
+    return obs, p_WP
+
+
+def _surface_points(mesh: trimesh.Trimesh, n: int, rng: np.random.Generator) -> np.ndarray:
+    points, _ = trimesh.sample.sample_surface(mesh, n, seed=int(rng.integers(0, 2**31 - 1)))
+    return np.asarray(points, dtype=float)
+
+
+def initial_scale(mesh: trimesh.Trimesh, p_WP: np.ndarray, rng: np.random.Generator) -> float:
+    """Scale guess from bounding boxes: the mean ratio of the two largest principal
+    extents of the observed cloud to those of the mesh's surface (a partial view
+    usually shows the two largest dimensions; the depth one is cut short)."""
+    mesh_ext = sorted_extents(_surface_points(mesh, 4000, rng))
+    obs_ext = sorted_extents(p_WP)
+    return float(np.mean(obs_ext[:2] / np.maximum(mesh_ext[:2], 1e-9)))
+
+
+def _model_partial(renderer: MeshRenderer, crop: CropView, X_WO: np.ndarray, scale: float, radius_O: float):
+    """World-frame visible cloud of the mesh at ``(X_WO, scale)`` seen by ``crop``'s camera,
+    and the rendered depth."""
+    X_VO = invert(crop.X_WV) @ X_WO
+    z = float(X_VO[2, 3])
+    depth = renderer.render_depth(invert(X_VO), crop.intrinsics, scale=scale, near=max(1e-3, z - 3 * scale * radius_O),
+                                  far=z + 3 * scale * radius_O)
+    return transform_points(crop.X_WV, crop_points(crop, depth, observed=False)), depth
+
+
+def align_two_stage(mesh: trimesh.Trimesh, observation: Observation, config: AlignConfig | None = None, *,
+                    rng: np.random.Generator, exclude_fn=None, X_WG: np.ndarray | None = None,
+                    renderer: MeshRenderer | None = None, features=None) -> AlignmentResult:
+    """Align ``mesh`` (its own frame, any scale) to ``observation``.
+
+    exclude_fn : callable ``p_WP (N, 3) -> (N,) bool`` (True = robot) or a list of
+        world boxes (see :func:`boxes_exclude_fn`); those points and pixels are ignored.
+    X_WG : gripper pose; when given the result also holds ``X_GO``.
+    renderer / features : reuse a :class:`MeshRenderer` of this mesh or a features
+        adapter; by default built here (DINOv2 only when ``config.features`` says so).
+    """
+    config = config or AlignConfig()
+    timings: dict[str, float] = {}
+    start = time.perf_counter()
+    mesh = check_mesh(mesh)
+    exclude_fn = as_exclude_fn(exclude_fn)
+    obs, p_WP = _observed_cloud(observation, exclude_fn)
+    if features is None and config.features == "dinov2":
+        from drake_twin.twin.align.features import DinoV2Features
+
+        features = DinoV2Features(config.dinov2_weights)
+    renderer = renderer or MeshRenderer(mesh)
+    lo, hi = np.asarray(mesh.bounds, dtype=float)
+    center_O, radius_O = (lo + hi) / 2.0, float(np.linalg.norm(hi - lo) / 2.0)
+    scale0 = initial_scale(mesh, p_WP, rng)
+    timings["setup"] = time.perf_counter() - start
+
+    t = time.perf_counter()
+    crop = make_crop(obs, p_WP, config.render_size, config.crop_margin, exclude_fn)
+    rotations = super_fibonacci_rotations(config.num_rotations)
+    coarse = coarse_search(renderer, rotations, crop, scale0, center_O, radius_O, config, features=features)
+    timings["coarse"] = time.perf_counter() - t
+    _LOG.info("coarse: %d hypotheses, %d renders, score %.3f, scale %.4f in %.2f s", len(rotations), coarse.renders,
+              coarse.score, coarse.scale, timings["coarse"])
+
+    t = time.perf_counter()
+    crop_hi = make_crop(obs, p_WP, config.refine_render_size, config.crop_margin, exclude_fn)
+    voxel = auto_voxel(p_WP, config)
+    X_WO, scale = coarse.X_WO.copy(), coarse.scale
+    for round_ in range(config.refine_rounds):
+        p_model, _ = _model_partial(renderer, crop_hi, X_WO, scale, radius_O)
+        if len(p_model) < 30:
+            raise AlignmentError("the model's rendered partial cloud is (almost) empty at the coarse pose")
+        k = float(np.clip(bbox_scale_ratio(p_model, p_WP), 0.7, 1.4))
+        m = p_model.mean(axis=0)
+        X_WO[:3, 3] = m + k * (X_WO[:3, 3] - m)
+        scale *= k
+        p_model, _ = _model_partial(renderer, crop_hi, X_WO, scale, radius_O)
+        candidates = register(p_model, p_WP, config, rng, voxel=voxel, use_ransac=round_ == 0)
+        best_score = -np.inf
+        for candidate in candidates:
+            X_candidate = candidate.T_W @ X_WO
+            _, depth = _model_partial(renderer, crop_hi, X_candidate, scale, radius_O)
+            candidate_score = score_depth(depth, crop_hi, config)
+            if candidate_score > best_score:
+                best_score, X_best = candidate_score, X_candidate
+        X_WO = X_best
+    p_model, _ = _model_partial(renderer, crop_hi, X_WO, scale, radius_O)
+    threshold = config.icp_threshold if config.icp_threshold is not None else 2.0 * voxel
+    rmse, fitness = evaluate(p_model, p_WP, threshold, voxel)
+    timings["refine"] = time.perf_counter() - t
+    timings["total"] = time.perf_counter() - start
+    X_GO = invert(np.asarray(X_WG, dtype=float)) @ X_WO if X_WG is not None else None
+    return AlignmentResult(X_WO, float(scale), rmse, fitness, coarse.score, len(rotations), timings, X_GO,
+                           coarse.X_WO, coarse.scale, "two_stage")
+
+
+def align_direct(mesh: trimesh.Trimesh, observation: Observation, config: AlignConfig | None = None, *,
+                 rng: np.random.Generator, exclude_fn=None, X_WG: np.ndarray | None = None) -> AlignmentResult:
+    """The direct baseline: the whole mesh (surface samples at the bounding-box scale)
+    registered onto the observed cloud by FPFH + RANSAC + point-to-plane ICP."""
+    config = config or AlignConfig()
+    start = time.perf_counter()
+    mesh = check_mesh(mesh)
+    exclude_fn = as_exclude_fn(exclude_fn)
+    _, p_WP = _observed_cloud(observation, exclude_fn)
+    scale = initial_scale(mesh, p_WP, rng)
+    p_OV = _surface_points(mesh, config.direct_points, rng) * scale
+    X_init = make_transform(None, p_WP.mean(axis=0) - p_OV.mean(axis=0))
+    voxel = auto_voxel(p_WP, config)
+    (registration,) = register(transform_points(X_init, p_OV), p_WP, config, rng, voxel=voxel,
+                               include_identity=False)
+    X_WO = registration.T_W @ X_init
+    total = time.perf_counter() - start
+    X_GO = invert(np.asarray(X_WG, dtype=float)) @ X_WO if X_WG is not None else None
+    return AlignmentResult(X_WO, float(scale), registration.rmse, registration.fitness, None, 0,
+                           {"total": total}, X_GO, None, None, "direct")

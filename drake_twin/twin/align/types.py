@@ -1,0 +1,179 @@
+"""Configuration, inputs and result of mesh-to-observation alignment.
+
+Pose convention of every result: the mesh's vertices ``p_OV`` (unit scale, its own
+canonical frame O) appear in the world at ``p_WV = X_WO @ (scale * p_OV)``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import pathlib
+from dataclasses import dataclass, field
+from typing import Callable, Literal, Sequence
+
+import numpy as np
+import trimesh
+
+from drake_twin.episode import CameraView
+from drake_twin.errors import DrakeTwinError
+from drake_twin.geometry import depth_to_points, invert, transform_points
+
+__all__ = ["AlignConfig", "Observation", "AlignmentResult", "AlignmentError", "ExcludeFn", "boxes_exclude_fn",
+           "as_exclude_fn", "check_mesh"]
+
+ExcludeFn = Callable[[np.ndarray], np.ndarray]
+"""Maps world points ``p_WP (N, 3)`` to an ``(N,)`` bool mask: True where the point is the robot."""
+
+
+class AlignmentError(DrakeTwinError):
+    """Alignment inputs are inconsistent (empty mask, size mismatch, mesh without faces)."""
+
+    exit_code = 3
+
+
+@dataclass
+class AlignConfig:
+    """Two-stage alignment (render-and-compare, then bbox scale + RANSAC + ICP) and the
+    direct baseline. Lengths in metres, angles in radians."""
+
+    num_rotations: int = 240                   # super-Fibonacci rotation hypotheses over SO(3)
+    render_size: tuple[int, int] = (160, 120)  # coarse renders (width, height), pixels
+    refine_render_size: tuple[int, int] = (320, 240)  # model-side partial cloud renders
+    crop_margin: float = 1.5                   # virtual crop camera's field / object's angular size
+    coarse_corrections: int = 1                # centroid + silhouette-area scale corrections per hypothesis
+    local_top_k: int = 4                       # best grid hypotheses refined by a local rotation search
+    local_iterations: int = 3                  # step halvings of that search
+    silhouette_weight: float = 1.0             # score = w_s IoU - w_d depth residual + w_c colour + w_f features
+    depth_weight: float = 0.5
+    depth_truncation: float = 0.02             # depth residuals clipped here (m) before averaging
+    color_weight: float = 0.2                  # used only when the mesh has a texture
+    features: Literal["offline", "dinov2"] = "offline"
+    feature_weight: float = 1.0                # weight of the DINOv2 cosine similarity
+    dinov2_weights: pathlib.Path | None = None  # TorchScript file or Hugging Face folder of DINOv2
+    appearance_top_k: int = 16                 # hypotheses re-ranked with colour / DINOv2 terms
+    voxel_size: float | None = None            # registration voxel (m); None: object extent / 25, in [2 mm, 1 cm]
+    ransac_iterations: int = 100000
+    ransac_confidence: float = 0.999
+    icp_threshold: float | None = None         # ICP correspondence distance (m); None: 2 voxels
+    icp_iterations: int = 60
+    refine_rounds: int = 2                     # bbox scale + RANSAC/ICP rounds, re-rendering the model side
+    direct_points: int = 5000                  # surface samples of the whole mesh in the direct baseline
+
+    def __post_init__(self):
+        if self.num_rotations < 1:
+            raise ValueError(f"num_rotations must be >= 1, got {self.num_rotations}")
+        for name in ("render_size", "refine_render_size"):
+            w, h = getattr(self, name)
+            if w < 16 or h < 16:
+                raise ValueError(f"{name} must be at least 16x16 pixels, got {w}x{h}")
+        if self.crop_margin < 1.0:
+            raise ValueError(f"crop_margin must be >= 1 (the crop must contain the object), got {self.crop_margin}")
+        if self.depth_truncation <= 0:
+            raise ValueError(f"depth_truncation must be positive metres, got {self.depth_truncation}")
+        if self.voxel_size is not None and self.voxel_size <= 0:
+            raise ValueError(f"voxel_size must be positive metres or null, got {self.voxel_size}")
+        if self.icp_threshold is not None and self.icp_threshold <= 0:
+            raise ValueError(f"icp_threshold must be positive metres or null, got {self.icp_threshold}")
+        if self.refine_rounds < 1 or self.ransac_iterations < 1 or self.icp_iterations < 1:
+            raise ValueError("refine_rounds, ransac_iterations and icp_iterations must be >= 1")
+
+
+@dataclass
+class Observation:
+    """What alignment sees of one object.
+
+    mask : ``(H, W)`` bool, the object's pixels in ``view``.
+    view : the Episode's CameraView (colour, float32 depth in metres with NaN, camera).
+    p_WP : ``(N, 3)`` the object's world-frame cloud; back-projected from mask and
+        depth when None.
+    """
+
+    mask: np.ndarray
+    view: CameraView
+    p_WP: np.ndarray | None = None
+
+    def validated(self) -> "Observation":
+        """Checked copy with ``p_WP`` filled; raises :class:`AlignmentError` naming the problem."""
+        mask = np.asarray(self.mask)
+        depth = np.asarray(self.view.depth)
+        K = self.view.intrinsics
+        if mask.ndim != 2:
+            raise AlignmentError(f"observation mask must be a 2-D (H, W) array, got shape {mask.shape}")
+        if depth.shape != (K.height, K.width):
+            raise AlignmentError(f"depth is {depth.shape[1]}x{depth.shape[0]} but the camera is {K.width}x{K.height}")
+        if mask.shape != depth.shape:
+            raise AlignmentError(
+                f"mask is {mask.shape[1]}x{mask.shape[0]} but depth is {depth.shape[1]}x{depth.shape[0]}; "
+                "the mask must come from this camera view")
+        mask = mask.astype(bool)
+        if not mask.any():
+            raise AlignmentError("observation mask is empty: the object has no pixels in this view")
+        p_WP = self.p_WP
+        if p_WP is None:
+            p_WP = transform_points(self.view.X_WC, depth_to_points(depth, K, mask))
+        p_WP = np.asarray(p_WP, dtype=float).reshape(-1, 3)
+        p_WP = p_WP[np.all(np.isfinite(p_WP), axis=1)]
+        if len(p_WP) < 30:
+            raise AlignmentError(
+                f"the object's cloud has {len(p_WP)} valid points (needs >= 30): no depth inside the mask?")
+        return dataclasses.replace(self, mask=mask, p_WP=p_WP)
+
+
+@dataclass
+class AlignmentResult:
+    """Pose and scale of the mesh in the world (``p_WV = X_WO @ (scale * p_OV)``),
+    registration quality (``rmse`` m, ``fitness`` fraction of source points with a
+    correspondence) and stage timings (s)."""
+
+    X_WO: np.ndarray
+    scale: float
+    rmse: float
+    fitness: float
+    coarse_score: float | None
+    hypotheses_tried: int
+    timings: dict[str, float] = field(default_factory=dict)
+    X_GO: np.ndarray | None = None             # object in gripper, when X_WG was given
+    X_WO_coarse: np.ndarray | None = None
+    scale_coarse: float | None = None
+    method: Literal["two_stage", "direct"] = "two_stage"
+
+
+def check_mesh(mesh) -> trimesh.Trimesh:
+    """The mesh as a Trimesh with faces and finite vertices, or :class:`AlignmentError`."""
+    if isinstance(mesh, trimesh.Scene):
+        mesh = mesh.to_geometry() if hasattr(mesh, "to_geometry") else mesh.dump(concatenate=True)
+    if not isinstance(mesh, trimesh.Trimesh):
+        raise AlignmentError(f"expected a trimesh.Trimesh, got {type(mesh).__name__}")
+    if len(mesh.faces) == 0 or len(mesh.vertices) < 3:
+        raise AlignmentError("the mesh has no faces: alignment renders and samples triangles")
+    if not np.all(np.isfinite(mesh.vertices)) or float(np.ptp(mesh.vertices, axis=0).max()) <= 0:
+        raise AlignmentError("the mesh's vertices are not finite or span no volume")
+    return mesh
+
+
+def boxes_exclude_fn(boxes: Sequence, *, margin: float = 0.0) -> ExcludeFn:
+    """An :data:`ExcludeFn` from world-frame boxes. Each box is an object with ``X_WB``
+    ``(4, 4)`` and ``size`` ``(3,)`` (full edge lengths, m) attributes, or a pair
+    ``(X_WB, size)``; ``margin`` (m) grows every box."""
+    parsed = []
+    for i, box in enumerate(boxes):
+        X_WB, size = (box.X_WB, box.size) if hasattr(box, "X_WB") else box
+        X_WB, size = np.asarray(X_WB, dtype=float), np.asarray(size, dtype=float).reshape(3)
+        if X_WB.shape != (4, 4) or np.any(size <= 0):
+            raise AlignmentError(f"exclusion box {i}: needs X_WB (4, 4) and a positive size (3,), got {X_WB.shape}, {size}")
+        parsed.append((invert(X_WB), size / 2.0 + margin))
+
+    def is_robot(p_WP: np.ndarray) -> np.ndarray:
+        inside = np.zeros(len(p_WP), dtype=bool)
+        for X_BW, half in parsed:
+            inside |= np.all(np.abs(transform_points(X_BW, p_WP)) <= half, axis=1)
+        return inside
+
+    return is_robot
+
+
+def as_exclude_fn(exclude) -> ExcludeFn | None:
+    """``None``, a callable, or a sequence of boxes (see :func:`boxes_exclude_fn`)."""
+    if exclude is None or callable(exclude):
+        return exclude
+    return boxes_exclude_fn(exclude)

@@ -1,0 +1,137 @@
+"""A small reusable Drake renderer for pose hypotheses of one mesh.
+
+One diagram (a :class:`~pydrake.geometry.SceneGraph` with a headless
+``RenderEngineVtk``) holds the mesh as an anchored geometry at the world origin, so
+frame O of the mesh is the world frame of the renderer. Hypotheses are rendered by
+**moving the camera** (``X_OC``), which costs nothing, through the QueryObject — no
+Simulator, no context copies.
+
+Scale without re-registering the mesh: a mesh scaled by ``s`` seen from ``X_OC``
+looks exactly like the unit mesh seen from ``X_OC`` with its translation divided by
+``s`` (angles are preserved), with every depth multiplied by ``s``. So one unit
+mesh serves every scale hypothesis.
+
+Drake's OBJ loader needs normals; the mesh is written to a private temporary
+folder with them (textured meshes keep their texture) and kept for the renderer's
+lifetime.
+"""
+
+from __future__ import annotations
+
+import logging
+import pathlib
+import tempfile
+
+import numpy as np
+import trimesh
+
+from drake_twin.errors import DrakeTwinError
+from drake_twin.geometry import CameraIntrinsics
+
+__all__ = ["MeshRenderer"]
+
+_LOG = logging.getLogger(__name__)
+_RENDERER_NAME = "hypotheses_vtk"
+
+
+def _write_obj(mesh: trimesh.Trimesh, path: pathlib.Path) -> bool:
+    """Write ``mesh`` as OBJ with normals; returns whether it carries a texture."""
+    textured = isinstance(mesh.visual, trimesh.visual.TextureVisuals) and getattr(mesh.visual, "uv", None) is not None
+    if not textured:
+        mesh = mesh.copy()
+        mesh.visual = trimesh.visual.ColorVisuals()
+    text, files = trimesh.exchange.obj.export_obj(
+        mesh, include_normals=True, include_color=False, include_texture=textured,
+        return_texture=True, mtl_name=f"{path.stem}.mtl")
+    for name, data in files.items():
+        (path.parent / name).write_bytes(data)
+    path.write_text(text)
+    return textured
+
+
+class MeshRenderer:
+    """Renders depth (and colour) images of one mesh from arbitrary camera poses.
+
+    mesh : a ``trimesh.Trimesh`` with faces, in its own frame O (any scale).
+    rgba : diffuse colour used when the mesh has no texture, ``(4,)`` in [0, 1].
+    """
+
+    def __init__(self, mesh: trimesh.Trimesh, *, rgba=(0.7, 0.7, 0.7, 1.0)):
+        from pydrake.geometry import (GeometryInstance, MakePhongIllustrationProperties, MakeRenderEngineVtk, Mesh,
+                                      PerceptionProperties, RenderEngineVtkParams, RenderLabel, Rgba,
+                                      SceneGraph)
+        from pydrake.math import RigidTransform
+        from pydrake.systems.framework import DiagramBuilder
+
+        if not isinstance(mesh, trimesh.Trimesh):
+            raise DrakeTwinError(f"MeshRenderer: expected a trimesh.Trimesh, got {type(mesh).__name__}")
+        if len(mesh.faces) == 0:
+            raise DrakeTwinError("MeshRenderer: the mesh has no faces; a renderable mesh needs triangles")
+        self._tmp = tempfile.TemporaryDirectory(prefix="drake_twin_render_")
+        path = pathlib.Path(self._tmp.name) / "mesh.obj"
+        self.textured = _write_obj(mesh, path)
+
+        builder = DiagramBuilder()
+        self._scene_graph = builder.AddSystem(SceneGraph())
+        self._scene_graph.AddRenderer(_RENDERER_NAME, MakeRenderEngineVtk(RenderEngineVtkParams()))
+        source_id = self._scene_graph.RegisterSource("hypotheses")
+        instance = GeometryInstance(RigidTransform(), Mesh(str(path), 1.0), "mesh")
+        props = PerceptionProperties()
+        props.AddProperty("label", "id", RenderLabel(1))
+        if not self.textured:
+            props.AddProperty("phong", "diffuse", Rgba(*[float(c) for c in rgba]))
+        instance.set_perception_properties(props)
+        instance.set_illustration_properties(MakePhongIllustrationProperties(np.asarray(rgba, dtype=float)))
+        self._scene_graph.RegisterAnchoredGeometry(source_id, instance)
+        self._diagram = builder.Build()
+        self._context = self._diagram.CreateDefaultContext()
+        sg_context = self._scene_graph.GetMyContextFromRoot(self._context)
+        self._query = self._scene_graph.get_query_output_port().Eval(sg_context)
+        self._world_id = self._scene_graph.world_frame_id()
+        self._cameras: dict = {}
+
+    def _camera(self, intrinsics: CameraIntrinsics, near: float, far: float, kind: str):
+        from pydrake.geometry import ClippingRange, ColorRenderCamera, DepthRange, DepthRenderCamera, RenderCameraCore
+        from pydrake.math import RigidTransform
+        from pydrake.systems.sensors import CameraInfo
+
+        key = (intrinsics, round(near, 9), round(far, 9), kind)
+        if key not in self._cameras:
+            info = CameraInfo(intrinsics.width, intrinsics.height, intrinsics.fx, intrinsics.fy,
+                              intrinsics.cx, intrinsics.cy)
+            core = RenderCameraCore(_RENDERER_NAME, info, ClippingRange(near, far), RigidTransform())
+            if kind == "depth":
+                self._cameras[key] = DepthRenderCamera(core, DepthRange(near * 1.0001, far * 0.9999))
+            else:
+                self._cameras[key] = ColorRenderCamera(core, False)
+            if len(self._cameras) > 64:  # a long-lived renderer must not grow without bound
+                self._cameras.pop(next(iter(self._cameras)))
+        return self._cameras[key]
+
+    @staticmethod
+    def _unit_pose(X_OC: np.ndarray, scale: float):
+        from pydrake.math import RigidTransform
+
+        if not scale > 0:
+            raise DrakeTwinError(f"MeshRenderer: scale must be positive, got {scale}")
+        X = np.array(X_OC, dtype=float)
+        X[:3, 3] /= scale
+        return RigidTransform(X)
+
+    def render_depth(self, X_OC: np.ndarray, intrinsics: CameraIntrinsics, *, scale: float = 1.0,
+                     near: float = 0.01, far: float = 10.0) -> np.ndarray:
+        """Depth ``(H, W)`` float32 metres of the mesh scaled by ``scale`` seen from camera
+        pose ``X_OC`` (camera in the object frame); NaN where the mesh is not seen.
+        ``near`` / ``far`` are the clipping distances in metres at that scale."""
+        camera = self._camera(intrinsics, near / scale, far / scale, "depth")
+        image = self._query.RenderDepthImage(camera, self._world_id, self._unit_pose(X_OC, scale))
+        depth = np.array(image.data, dtype=np.float32, copy=True).reshape(intrinsics.height, intrinsics.width)
+        depth[~np.isfinite(depth) | (depth <= 0)] = np.nan
+        return depth * np.float32(scale)
+
+    def render_color(self, X_OC: np.ndarray, intrinsics: CameraIntrinsics, *, scale: float = 1.0,
+                     near: float = 0.01, far: float = 10.0) -> np.ndarray:
+        """RGB ``(H, W, 3)`` uint8 image of the scaled mesh from ``X_OC`` (see :meth:`render_depth`)."""
+        camera = self._camera(intrinsics, near / scale, far / scale, "color")
+        image = self._query.RenderColorImage(camera, self._world_id, self._unit_pose(X_OC, scale))
+        return np.array(image.data, copy=True).reshape(intrinsics.height, intrinsics.width, 4)[..., :3]

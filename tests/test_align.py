@@ -1,0 +1,205 @@
+"""Two-stage alignment, the direct baseline, the hypothesis renderer and their errors.
+
+Observations are synthetic: a known unit-scale mesh rendered by MeshRenderer at a
+known pose and scale from a 320x240 camera, with seeded 1 mm Gaussian depth noise.
+
+Tolerances of the recovered pose (5 mm, 5 degrees, 3 % scale): with 1 mm noise on
+thousands of points the ICP optimum moves well under 1 mm; what remains is the
+partial-to-partial bias (the model side is rendered at the slightly wrong pose, so
+its visible surface differs from the observed one by a few pixels) and the bbox
+scale estimate (2-98 % percentile extents, ~1 % here). Measured errors are
+0.5-1.5 mm, < 1.5 degrees and < 1 %, so the bounds hold with margin.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+
+from drake_twin.config import load_config
+from drake_twin.episode import CameraInfo, CameraView
+from drake_twin.errors import AdapterUnavailableError, ConfigError
+from drake_twin.geometry import (CameraIntrinsics, invert, look_at, make_transform, rotation_angle,
+                                 rotation_from_axis_angle, rotation_from_quaternion, rotation_from_rpy)
+from drake_twin.twin.align import (AlignConfig, AlignmentError, Observation, align_direct, align_two_stage,
+                                   boxes_exclude_fn, covering_radius, rotation_distances, super_fibonacci_rotations)
+from drake_twin.twin.render import MeshRenderer
+
+POSITION_TOL = 0.005   # m
+ANGLE_TOL = np.radians(5.0)
+SCALE_TOL = 0.03
+X_WC = look_at([0.45, -0.35, 0.5], [0.0, 0.0, 0.05])
+INTRINSICS = CameraIntrinsics.from_fov_y(320, 240, np.radians(45.0))
+
+
+def _normalised(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
+    """Unit scale in its own frame, like a generated mesh: centred box, largest extent 1."""
+    mesh.apply_translation(-mesh.bounds.mean(axis=0))
+    mesh.apply_scale(1.0 / np.max(mesh.extents))
+    return mesh
+
+
+def l_block() -> trimesh.Trimesh:
+    """Three boxes in an asymmetric L-with-a-post: no proper rotation maps it to itself."""
+    parts = [trimesh.creation.box((0.6, 0.2, 0.2)), trimesh.creation.box((0.2, 0.4, 0.2)),
+             trimesh.creation.box((0.2, 0.2, 0.25))]
+    parts[1].apply_translation((0.2, 0.3, 0.0))
+    parts[2].apply_translation((-0.2, 0.0, 0.225))
+    return _normalised(trimesh.util.concatenate(parts))
+
+
+def mug() -> trimesh.Trimesh:
+    """A closed cylinder with a torus handle set above mid-height (breaks the flip symmetry)."""
+    body = trimesh.creation.cylinder(radius=0.4, height=1.0, sections=48)
+    handle = trimesh.creation.torus(major_radius=0.25, minor_radius=0.06, major_sections=32, minor_sections=12)
+    handle.apply_transform(trimesh.transformations.rotation_matrix(np.pi / 2, [1, 0, 0]))
+    handle.apply_translation((0.45, 0.0, 0.15))
+    return _normalised(trimesh.util.concatenate([body, handle]))
+
+
+def observe(mesh, X_WO, scale, rng, *, occluder=None, noise=0.001):
+    """Observation of ``mesh`` at ``(X_WO, scale)``. ``occluder = (X_WB, size)`` adds a box
+    (the gripper) in front; the mask then covers object and box, as a segmenter that
+    cannot tell the held object from the fingers would return."""
+    depth = MeshRenderer(mesh).render_depth(invert(X_WO) @ X_WC, INTRINSICS, scale=scale, near=0.05, far=3.0)
+    mask = np.isfinite(depth)
+    if occluder is not None:
+        X_WB, size = occluder
+        box_depth = MeshRenderer(trimesh.creation.box(size)).render_depth(invert(X_WB) @ X_WC, INTRINSICS,
+                                                                          near=0.05, far=3.0)
+        in_front = np.isfinite(box_depth) & ~(box_depth > depth)
+        depth = np.where(in_front, box_depth, depth)
+        mask |= in_front & (np.abs(box_depth - np.nanmedian(depth[mask])) < 0.1)
+    depth = (depth + rng.normal(0.0, noise, depth.shape)).astype(np.float32)
+    color = np.zeros((INTRINSICS.height, INTRINSICS.width, 3), np.uint8)
+    return Observation(mask, CameraView(color, depth, CameraInfo(INTRINSICS, X_WC)))
+
+
+def pose_errors(X_est, X_true):
+    return (float(np.linalg.norm(X_est[:3, 3] - X_true[:3, 3])),
+            rotation_angle(X_est[:3, :3].T @ X_true[:3, :3]))
+
+
+@pytest.fixture(scope="module")
+def meshes():
+    return {"l_block": l_block(), "mug": mug()}
+
+
+def _cases():
+    rng = np.random.default_rng(7)
+    cases = []
+    for _ in range(2):  # the L block in arbitrary orientations
+        cases.append(("l_block", make_transform(rotation_from_quaternion(rng.normal(size=4)), [0.02, -0.01, 0.08]),
+                      float(rng.uniform(0.08, 0.15))))
+    # the mug upright, tilted a little, handle in profile (visible: one right answer)
+    cases.append(("mug", make_transform(rotation_from_rpy([0.2, -0.1, np.radians(52.0)]), [0.0, 0.02, 0.06]), 0.11))
+    return cases
+
+
+@pytest.mark.parametrize("name, X_WO, scale", _cases())
+def test_two_stage_recovers_pose_and_scale(meshes, name, X_WO, scale):
+    mesh = meshes[name]
+    obs = observe(mesh, X_WO, scale, np.random.default_rng(1))
+    result = align_two_stage(mesh, obs, AlignConfig(), rng=np.random.default_rng(2))
+    # compare the bbox centres (the frame origin is the centre of the unit mesh's box)
+    dp, da = pose_errors(result.X_WO, X_WO)
+    assert np.isfinite([dp, da, result.scale, result.rmse]).all()
+    assert dp < POSITION_TOL and da < ANGLE_TOL, (dp, np.degrees(da))
+    assert abs(result.scale / scale - 1.0) < SCALE_TOL
+    # the coarse stage alone lands within the 240-rotation grid's covering radius (~35 deg)
+    radius = covering_radius(super_fibonacci_rotations(240), np.random.default_rng(0), samples=5000)
+    assert pose_errors(result.X_WO_coarse, X_WO)[1] < radius
+    # 1 mm noise: inlier RMSE of a right registration is a few mm at most, nearly all points matched
+    assert result.rmse < 0.004 and result.fitness > 0.9
+    assert result.hypotheses_tried == 240 and result.X_GO is None
+
+
+def test_direct_baseline_on_the_same_input(meshes):
+    """Reported, not required to fail: the baseline's RANSAC + ICP result is self-consistent
+    (inlier RMSE below the 2-voxel ICP threshold) and its scale is the bbox estimate,
+    within 15 % here (a partial view's extents underestimate the hidden dimension)."""
+    name, X_WO, scale = _cases()[2]
+    obs = observe(meshes[name], X_WO, scale, np.random.default_rng(1))
+    result = align_direct(meshes[name], obs, AlignConfig(), rng=np.random.default_rng(2))
+    assert result.method == "direct" and np.isfinite(result.X_WO).all()
+    assert 0.0 < result.rmse < 2 * 0.01 and 0.0 < result.fitness <= 1.0
+    assert abs(result.scale / scale - 1.0) < 0.15
+
+
+def test_grasped_object_with_gripper_excluded(meshes):
+    mesh, scale = meshes["l_block"], 0.12
+    X_WO = make_transform(rotation_from_rpy([0.3, 0.2, 0.4]), [0.0, 0.0, 0.1])
+    # a finger-like box between the camera and the object, covering part of it
+    toward_camera = X_WC[:3, 3] - X_WO[:3, 3]
+    X_WG = make_transform(rotation_from_axis_angle([0, 0, 1], 0.3), X_WO[:3, 3] + 0.09 * toward_camera / np.linalg.norm(toward_camera) + [0.03, 0, 0])
+    size = (0.02, 0.03, 0.08)
+    obs = observe(mesh, X_WO, scale, np.random.default_rng(3), occluder=(X_WG, size))
+    exclude = boxes_exclude_fn([(X_WG, size)], margin=0.005)
+    result = align_two_stage(mesh, obs, AlignConfig(), rng=np.random.default_rng(4), exclude_fn=exclude, X_WG=X_WG)
+    dp, da = pose_errors(result.X_WO, X_WO)
+    assert dp < POSITION_TOL and da < ANGLE_TOL, (dp, np.degrees(da))
+    assert abs(result.scale / scale - 1.0) < SCALE_TOL
+    np.testing.assert_allclose(result.X_GO, invert(X_WG) @ result.X_WO, atol=1e-12)  # composition, float error only
+    dp_G, da_G = pose_errors(result.X_GO, invert(X_WG) @ X_WO)
+    assert dp_G < POSITION_TOL and da_G < ANGLE_TOL  # a rigid change of frame keeps the errors
+
+
+def test_renderer_scale_equals_a_scaled_mesh(meshes):
+    """Rendering the unit mesh with ``scale`` must match rendering the scaled mesh: the
+    same geometry, so equal up to depth-buffer quantisation (< 0.1 mm at 0.6 m)."""
+    X_OC = invert(make_transform(rotation_from_rpy([0.4, 0.1, -0.3]), [0.0, 0.0, 0.0])) @ X_WC
+    scaled = meshes["mug"].copy()
+    scaled.apply_scale(0.1)
+    a = MeshRenderer(meshes["mug"]).render_depth(X_OC, INTRINSICS, scale=0.1, near=0.05, far=3.0)
+    b = MeshRenderer(scaled).render_depth(X_OC, INTRINSICS, near=0.05, far=3.0)
+    both = np.isfinite(a) & np.isfinite(b)
+    assert np.count_nonzero(np.isfinite(a) ^ np.isfinite(b)) <= 0.01 * both.sum()  # silhouette edge pixels only
+    assert both.sum() > 500 and np.abs(a[both] - b[both]).max() < 1e-4
+
+
+def test_super_fibonacci_covers_so3():
+    R = super_fibonacci_rotations(240)
+    assert np.allclose(np.einsum("nij,nkj->nik", R, R), np.eye(3), atol=1e-9)  # proper rotations
+    # near-uniform: every rotation within 40 deg of the set (uniform 240: ~35 deg), no two closer than 8 deg
+    assert covering_radius(R, np.random.default_rng(0), samples=5000) < np.radians(40.0)
+    d = rotation_distances(R, R) + np.eye(len(R)) * 10
+    assert d.min() > np.radians(8.0)
+
+
+def test_boxes_exclude_fn_marks_points_inside():
+    X_WB = make_transform(rotation_from_axis_angle([0, 0, 1], np.pi / 4), [1.0, 0.0, 0.0])
+    is_robot = boxes_exclude_fn([(X_WB, (0.2, 0.1, 0.1))])
+    p = np.array([[1.0, 0.0, 0.0], [1.06, 0.06, 0.0], [1.06, -0.06, 0.0], [1.0, 0.0, 0.06]])
+    # (1.06, 0.06) lies along the box's 0.2 m axis (rotated 45 deg): inside; (1.06, -0.06) across it: outside
+    assert is_robot(p).tolist() == [True, True, False, False]
+
+
+def test_bad_inputs_raise_clear_errors(meshes):
+    name, X_WO, scale = _cases()[0]
+    obs = observe(meshes[name], X_WO, scale, np.random.default_rng(1))
+    rng = np.random.default_rng(0)
+    with pytest.raises(AlignmentError, match="mask is empty"):
+        align_two_stage(meshes[name], Observation(np.zeros_like(obs.mask), obs.view), rng=rng)
+    with pytest.raises(AlignmentError, match="mask is 160x120 but depth is 320x240"):
+        align_two_stage(meshes[name], Observation(np.ones((120, 160), bool), obs.view), rng=rng)
+    empty = trimesh.Trimesh(vertices=np.eye(3), faces=np.zeros((0, 3), int))
+    for align in (align_two_stage, align_direct):
+        with pytest.raises(AlignmentError, match="no faces"):
+            align(empty, obs, rng=rng)
+    with pytest.raises(ConfigError, match="unknown key 'num_rotation'"):
+        load_config(AlignConfig, "num_rotation: 10")
+    with pytest.raises(ConfigError, match="Valid choices: 'dinov2', 'offline'"):
+        load_config(AlignConfig, "features: clip")
+
+
+def test_dinov2_configured_without_torch_or_weights_fails_clearly(meshes, tmp_path):
+    name, X_WO, scale = _cases()[0]
+    obs = observe(meshes[name], X_WO, scale, np.random.default_rng(1))
+    missing = tmp_path / "dinov2_vits14.pt"
+    config = load_config(AlignConfig, f"features: dinov2\ndinov2_weights: {missing}")
+    with pytest.raises(AdapterUnavailableError, match="pip install torch==2.13.0|do not exist") as info:
+        align_two_stage(meshes[name], obs, config, rng=np.random.default_rng(0))
+    assert str(missing) in str(info.value)
+    with pytest.raises(AdapterUnavailableError, match="no weights path"):
+        align_two_stage(meshes[name], obs, load_config(AlignConfig, "features: dinov2"), rng=np.random.default_rng(0))
