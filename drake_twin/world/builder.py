@@ -159,6 +159,9 @@ def build_world(scenario: Scenario, objects: dict[str, TrueObject] | None = None
         robot_config = load_robot_config(scenario.robot.config)
         X_WB = pose_from_dict(scenario.robot.base_pose, where="robot.base_pose")
         robot = add_robot(plant, robot_config, RigidTransform(X_WB))
+        # The arm is kinematic (see execute.py): no gravity on it, so during a settle
+        # simulation it stays exactly where the trajectory left it.
+        plant.mutable_gravity_field().set_enabled(robot.model_instance, False)
     _add_table(plant, scenario)
     bodies = {name: _add_object(plant, obj) for name, obj in objects.items()}
     plant.Finalize()

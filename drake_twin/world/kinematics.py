@@ -36,16 +36,24 @@ def _joint(world, name: str):
     return world.plant.GetJointByName(name, world.robot.model_instance)
 
 
+def _set(joint, context, value: float) -> None:
+    (joint.set_angle if hasattr(joint, "set_angle") else joint.set_translation)(context, float(value))
+
+
+def _get(joint, context) -> float:
+    return float((joint.get_angle if hasattr(joint, "get_angle") else joint.get_translation)(context))
+
+
 def set_arm_positions(world, q) -> None:
     """Set arm joints from a dict name -> rad or an array in ``arm_joint_names`` order."""
     names = arm_joint_names(world)
     values = q if isinstance(q, dict) else dict(zip(names, np.asarray(q, dtype=float)))
     for name, value in values.items():
-        _joint(world, name).set_angle(world.plant_context, float(value))
+        _set(_joint(world, name), world.plant_context, value)
 
 
 def arm_positions(world) -> dict[str, float]:
-    return {n: float(_joint(world, n).get_angle(world.plant_context)) for n in arm_joint_names(world)}
+    return {n: _get(_joint(world, n), world.plant_context) for n in arm_joint_names(world)}
 
 
 def set_gripper_width(world, width: float) -> None:
@@ -57,8 +65,7 @@ def set_gripper_width(world, width: float) -> None:
     positions = gripper_positions(cfg, width)
     values = positions if isinstance(positions, dict) else dict(zip(cfg.gripper_joints, np.atleast_1d(positions)))
     for name, value in values.items():
-        joint = _joint(world, name)
-        (joint.set_angle if hasattr(joint, "set_angle") else joint.set_translation)(world.plant_context, float(value))
+        _set(_joint(world, name), world.plant_context, value)
 
 
 def gripper_width(world) -> float:
@@ -67,8 +74,7 @@ def gripper_width(world) -> float:
     cfg = world.robot_config
     values = {}
     for name in cfg.gripper_joints:
-        joint = _joint(world, name)
-        values[name] = float((joint.get_angle if hasattr(joint, "get_angle") else joint.get_translation)(world.plant_context))
+        values[name] = _get(_joint(world, name), world.plant_context)
     return float(width_of(cfg, values))
 
 

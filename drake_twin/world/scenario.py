@@ -180,8 +180,8 @@ class NoiseSpec:
     min_range: float = 0.07
     max_range: float = 1.5
     color_sigma: float = 2.0
-    grasp_position_sigma: float = 0.002  # m, execution noise on the held object's pose
-    grasp_rotation_sigma: float = 0.02  # rad
+    grasp_position_sigma: float = 0.001  # m, execution noise on the held object's pose
+    grasp_rotation_sigma: float = 0.01  # rad
 
     def __post_init__(self):
         if self.depth_sigma_a < 0 or self.depth_sigma_b < 0 or self.color_sigma < 0:
@@ -195,7 +195,7 @@ class SimSpec:
     """Contact simulation of the world: discrete step (s), settle horizon (s), speed (m/s
     or rad/s) below which everything counts as at rest."""
 
-    time_step: float = 0.004
+    time_step: float = 0.002  # 4 ms let a thin-walled 80 g box blow up; 2 ms settles in 0.25 s
     settle_horizon: float = 3.0
     rest_speed: float = 0.01
 

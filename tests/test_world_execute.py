@@ -1,0 +1,125 @@
+"""Plan execution in the world: hand-written correct plans solve two tasks through
+both phases, wrong plans fail with a reason. The robot is the real Gen3 Lite when
+``drake_twin.sim.robot`` exists, else the gantry stand-in of world_robot_standin."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import world_robot_standin
+from drake_twin.episode import load_episode
+from drake_twin.errors import ScenarioError
+from drake_twin.geometry import invert, make_transform, rotation_from_rpy
+from drake_twin.plan import GraspTarget, GripperCommand, JointTrajectory, Plan, PlaceTarget
+from drake_twin.world import kinematics as kin
+from drake_twin.world.execute import execute_plan
+from drake_twin.world.session import load_session, start_session
+
+world_robot_standin.install_if_missing()
+
+_DOWN = np.diag([1.0, -1.0, -1.0])  # tool z down, y flipped: a top-down grasp
+
+
+def _lift(X: np.ndarray, dz: float) -> np.ndarray:
+    Y = X.copy()
+    Y[2, 3] += dz
+    return Y
+
+
+def _path(world, X_list, dt: float = 0.5):
+    """IK through tool poses from the current arm configuration (each seeded by the last)."""
+    names = kin.arm_joint_names(world)
+    q = [np.array([kin.arm_positions(world)[n] for n in names])]
+    for X in X_list:
+        q.append(kin.solve_ik(world, X, q[-1]))
+    return names, np.arange(len(q)) * dt, np.array(q)
+
+
+def _descent(X_top, X_bottom, steps: int = 4):
+    return [_lift(X_bottom, (X_top[2, 3] - X_bottom[2, 3]) * (1 - k / steps)) for k in range(steps + 1)]
+
+
+def grasp_plan(session, name: str, *, offset=(0.0, 0.0)) -> Plan:
+    world = session.world
+    X_WO = world.object_poses()[name]
+    height = float(np.ptp(world.objects[name].vertices_O[:, 2]))
+    X_WG = make_transform(X_WO[:3, :3] @ _DOWN, X_WO[:3, 3] + [offset[0], offset[1], height / 2])
+    poses = _descent(_lift(X_WG, 0.12), X_WG) + [_lift(X_WG, 0.15)]
+    names, times, q = _path(world, poses)
+    t_close = times[-2] + 0.1
+    times[-1] += 0.3  # time for the close before lifting
+    return Plan(phase="grasp", robot="kinova_gen3_lite", trajectory=JointTrajectory(names, times, q),
+                gripper=(GripperCommand(t_close, "close", 0.045),), grasp=GraspTarget(name, X_WG, 0.045))
+
+
+def place_plan(session, X_WO_target: np.ndarray) -> Plan:
+    world = session.world
+    name, X_GO = session.held  # a hand-written plan may use the true X_GO (the planner estimates it)
+    X_WG = X_WO_target @ invert(X_GO)
+    poses = _descent(_lift(X_WG, 0.12), X_WG) + [_lift(X_WG, 0.12)]
+    names, times, q = _path(world, poses)
+    t_open = times[-2] + 0.1
+    times[-1] += 0.3
+    return Plan(phase="place", robot="kinova_gen3_lite", trajectory=JointTrajectory(names, times, q),
+                gripper=(GripperCommand(t_open, "open", 0.085),), place=PlaceTarget(name, X_WO_target, X_WG))
+
+
+def _upright_at(xyz, yaw: float = 0.0):
+    return make_transform(rotation_from_rpy([0.0, 0.0, yaw]), xyz)
+
+
+def test_cube_in_box_two_phases_succeed(tmp_path):
+    session = start_session("cube_in_box", 1, path=tmp_path / "world_session")
+    session.observe(tmp_path / "episode_0")
+    report = execute_plan(session, grasp_plan(session, "yellow_cube"), out=tmp_path / "episode_1")
+    assert report.success and report.held == "yellow_cube", report.reason
+    episode = load_episode(tmp_path / "episode_1")
+    # The second Episode shows the held object: X_WG matches the tool within float precision.
+    assert np.allclose(episode.robot_state.X_WG, kin.tool_pose(session.world), atol=1e-6)
+    # 45 mm cube: the fingers close on it (quantised by rotation noise, < 2 mm).
+    assert abs(episode.robot_state.gripper_width - 0.045) < 0.002
+    session.save()
+    session = load_session(tmp_path / "world_session")  # the CLI's path: state through the file
+    X_WB = session.world.object_poses()["white_box"]
+    target = X_WB @ _upright_at([0.0, 0.0, 0.03])  # 3 cm above the box floor, centred
+    report = execute_plan(session, place_plan(session, target))
+    assert report.success and report.task_success, report.reason
+    assert report.predicates == {"in(yellow_cube, white_box)": True}
+    # Settled: the cube's bottom (object frame origin) rests on the 4 mm floor, within 5 mm.
+    X_final = report.X_WO["yellow_cube"]
+    assert abs((invert(X_WB) @ X_final)[2, 3] - 0.004) < 0.005
+    assert report.outcome_image is not None and report.outcome_image.is_file()
+
+
+def test_stack_green_on_yellow_succeeds_and_wrong_place_fails(tmp_path):
+    session = start_session("stack_green_on_yellow", 2)
+    report = execute_plan(session, grasp_plan(session, "green_cube"))
+    assert report.success, report.reason
+    X_WY = session.world.object_poses()["yellow_cube"]
+    good = X_WY @ _upright_at([0.0, 0.0, 0.045 + 0.01])  # 1 cm above the yellow cube's top face
+    report = execute_plan(session, place_plan(session, good))
+    assert report.task_success, report.reason
+    # A wrong plan: the same grasp, placed on the table 12 cm beside the yellow cube.
+    session = start_session("stack_green_on_yellow", 2)
+    assert execute_plan(session, grasp_plan(session, "green_cube")).success
+    wrong = make_transform(np.eye(3), X_WY[:3, 3] + [0.0, -0.12, 0.01])
+    report = execute_plan(session, place_plan(session, wrong))
+    assert not report.task_success and "task condition fails" in report.reason
+
+
+def test_grasp_beside_the_object_fails_with_reason():
+    session = start_session("cube_in_box", 1)
+    report = execute_plan(session, grasp_plan(session, "yellow_cube", offset=(0.0, 0.07)))
+    assert not report.success
+    assert "collision" in report.reason or "closed on nothing" in report.reason, report.reason
+    assert session.held is None
+
+
+def test_place_before_grasp_is_refused():
+    session = start_session("cube_in_box", 1)
+    plan = grasp_plan(session, "yellow_cube")
+    bad = Plan(phase="place", robot=plan.robot, trajectory=plan.trajectory, gripper=(),
+               place=PlaceTarget("yellow_cube", np.eye(4), np.eye(4)))
+    with pytest.raises(ScenarioError, match="execute a grasp plan first"):
+        execute_plan(session, bad)
