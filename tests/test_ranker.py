@@ -202,3 +202,22 @@ def test_config_from_yaml_and_bad_values():
         load_config(RankerConfig, "rotation_length_bounds: [1.0, 0.5]\n")
     with pytest.raises(ConfigError, match="unknown key"):
         load_config(RankerConfig, "kernal: ard\n")
+
+
+def test_block_kernel_gradient_matches_finite_differences():
+    from sklearn.gaussian_process.kernels import ConstantKernel
+
+    from drake_twin.planning._block_kernel import BlockRBF
+
+    rng = np.random.default_rng(2)
+    X, _, _ = synthetic_task(30, rng)
+    F = pose_features(X, 0.05)
+    kernel = ConstantKernel(2.0) * BlockRBF([0.7, 1.3, 4.0], block_sizes=(3, 3, 6))
+    _, gradient = kernel(F, eval_gradient=True)
+    theta = kernel.theta
+    for j in range(len(theta)):
+        step = np.zeros_like(theta)
+        step[j] = 1e-6
+        numeric = (kernel.clone_with_theta(theta + step)(F) - kernel.clone_with_theta(theta - step)(F)) / 2e-6
+        # Central differences on entries of order 1: truncation ~1e-12, rounding ~1e-10.
+        np.testing.assert_allclose(gradient[:, :, j], numeric, rtol=0, atol=1e-7)
