@@ -5,12 +5,14 @@ from drake_twin.twin.collision import convex_collision, simplified_hull
 from drake_twin.twin.fit import FitConfig, FittedMesh, fit_mesh, table_frame
 from drake_twin.twin.inertia import MassProperties, mass_properties
 from drake_twin.twin.materials import Material, guess_material, load_materials, material_from_vlm
+from drake_twin.twin.mesh_source import MeshSource, MeshSourceConfig, SourceMesh, make_mesh_source
 
 __all__ = [
     "Material", "load_materials", "guess_material", "material_from_vlm",
     "MassProperties", "mass_properties",
     "convex_collision", "simplified_hull",
     "FitConfig", "FittedMesh", "fit_mesh", "table_frame",
+    "MeshSource", "MeshSourceConfig", "SourceMesh", "make_mesh_source",
 ]
 
 # alignment of a source mesh to an observed cloud (drake_twin.twin.align, .render)
