@@ -110,9 +110,10 @@ def test_stack_green_on_yellow_succeeds_and_wrong_place_fails(tmp_path):
 
 def test_grasp_beside_the_object_fails_with_reason():
     session = start_session("cube_in_box", 1)
-    report = execute_plan(session, grasp_plan(session, "yellow_cube", offset=(0.0, 0.07)))
+    # 12 cm beside the cube, away from the box: the fingers close on air.
+    report = execute_plan(session, grasp_plan(session, "yellow_cube", offset=(0.0, -0.12)))
     assert not report.success
-    assert "collision" in report.reason or "closed on nothing" in report.reason, report.reason
+    assert "gripper closed on nothing" in report.reason and "'yellow_cube'" in report.reason, report.reason
     assert session.held is None
 
 
@@ -123,3 +124,19 @@ def test_place_before_grasp_is_refused():
                place=PlaceTarget("yellow_cube", np.eye(4), np.eye(4)))
     with pytest.raises(ScenarioError, match="execute a grasp plan first"):
         execute_plan(session, bad)
+
+
+def test_plan_for_unknown_joints_or_robot_is_refused():
+    from drake_twin.errors import PlanFormatError
+
+    session = start_session("cube_in_box", 1)
+    plan = grasp_plan(session, "yellow_cube")
+    renamed = Plan(phase="grasp", robot=plan.robot,
+                   trajectory=JointTrajectory(tuple(f"x_{n}" for n in plan.trajectory.joint_names),
+                                              plan.trajectory.times, plan.trajectory.positions),
+                   gripper=plan.gripper, grasp=plan.grasp)
+    with pytest.raises(PlanFormatError, match=r"unknown joint 'x_.*'. Arm joints:"):
+        execute_plan(session, renamed)
+    other = Plan(phase="grasp", robot="panda", trajectory=plan.trajectory, gripper=plan.gripper, grasp=plan.grasp)
+    with pytest.raises(PlanFormatError, match="plan is for robot 'panda'"):
+        execute_plan(session, other)

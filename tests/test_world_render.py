@@ -106,3 +106,16 @@ def test_rendered_episode_loads_with_camera(tmp_path):
     for name, X in session.world.object_poses().items():
         # Poses round-trip through YAML floats (~1e-12).
         assert np.allclose(reloaded.world.object_poses()[name], X, atol=1e-9)
+
+
+def test_noisy_render_is_reproducible_from_the_seed(world):
+    import dataclasses
+
+    noisy = dataclasses.replace(world, scenario=dataclasses.replace(world.scenario, noise=NoiseSpec()))
+    a = render_camera(noisy, "base", rng=np.random.default_rng(11))
+    b = render_camera(noisy, "base", rng=np.random.default_rng(11))
+    c = render_camera(noisy, "base", rng=np.random.default_rng(12))
+    # Same generator seed, same images bit for bit (NaN holes in the same places).
+    assert np.array_equal(a.view.depth, b.view.depth, equal_nan=True)
+    assert np.array_equal(a.view.color, b.view.color)
+    assert not np.array_equal(a.view.depth, c.view.depth, equal_nan=True)

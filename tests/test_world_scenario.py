@@ -100,3 +100,17 @@ def test_cli_execute_missing_session_and_bad_plan(tmp_path, capsys):
     code = main(["world", "execute", str(tmp_path / "nowhere"), str(plan)])
     err = capsys.readouterr().err
     assert code != 0 and "not valid JSON" in err and "Traceback" not in err
+
+
+def test_cli_execute_without_session_names_the_fix(tmp_path, capsys):
+    import numpy as np
+
+    from drake_twin.plan import GraspTarget, JointTrajectory, Plan, save_plan
+
+    plan = Plan(phase="grasp", robot="kinova_gen3_lite", trajectory=JointTrajectory(("j1",), np.array([0.0]), np.zeros((1, 1))),
+                gripper=(), grasp=GraspTarget("cube", np.eye(4), 0.04))
+    save_plan(plan, tmp_path / "plan.json")
+    code = main(["world", "execute", str(tmp_path / "nowhere"), str(tmp_path / "plan.json")])
+    err = capsys.readouterr().err
+    assert code == ScenarioError.exit_code
+    assert "has no session.yaml" in err and "world render" in err and "Traceback" not in err

@@ -196,6 +196,7 @@ def execute_plan(session, plan: Plan, *, out: str | pathlib.Path | None = None) 
     report to the session folder (when it has one)."""
     _check_plan(session, plan)
     world = session.world
+    step = session.step
     start = time.perf_counter()
     traj = plan.trajectory
     events = sorted(plan.gripper, key=lambda c: c.time)
@@ -241,8 +242,8 @@ def execute_plan(session, plan: Plan, *, out: str | pathlib.Path | None = None) 
     if session.path is not None:
         from drake_twin.runtime.files import atomic_write_yaml
 
-        report.outcome_image = _outcome_picture(session, session.path / f"outcome_{session.step}.png")
-        atomic_write_yaml(session.path / f"report_{session.step}.yaml", report.to_dict())
+        report.outcome_image = _outcome_picture(session, session.path / f"outcome_{step}.png")
+        atomic_write_yaml(session.path / f"report_{step}.yaml", report.to_dict())
     if out is not None:
         session.observe(out)
     return report
