@@ -151,7 +151,8 @@ class WristCameraSpec:
     width: int = 640
     height: int = 480
     fov_y_deg: float = 58.0
-    X_GC: dict[str, Any] = field(default_factory=lambda: {"xyz": [0.0, 0.06, -0.09], "rpy": [0.0, 0.0, 0.0]})
+    # Beside the wrist, 7.5 cm off the closing axis, tilted 0.3 rad towards the fingers.
+    X_GC: dict[str, Any] = field(default_factory=lambda: {"xyz": [0.0, 0.075, -0.07], "rpy": [0.3, 0.0, 0.0]})
     near: float = 0.03
     far: float = 2.0
 
