@@ -42,6 +42,12 @@ def _cmd_parse(args) -> int:
     return 0
 
 
+def _cmd_twin(args) -> int:
+    from drake_twin.twin.cli import twin
+
+    return twin(args)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="drake-twin", description=__doc__.splitlines()[0])
     parser.add_argument("-v", "--verbose", action="store_true", help="log debug messages")
@@ -58,6 +64,18 @@ def build_parser() -> argparse.ArgumentParser:
     parse.add_argument("sentence", help='e.g. "put the banana into the basket"')
     parse.add_argument("--json", action="store_true", help="print the TaskSpec as JSON")
     parse.set_defaults(func=_cmd_parse)
+
+    twin = sub.add_parser("twin", help="build the digital twin (SDF + summary) of objects of an Episode")
+    twin.add_argument("episode", type=pathlib.Path, help="Episode folder")
+    twin.add_argument("--mask", type=pathlib.Path, default=None, help="PNG mask of one object (non-zero = object)")
+    twin.add_argument("--label", default=None, help="the object's words, e.g. 'yellow cube' (with --mask)")
+    twin.add_argument("--role", default=None, help="manipulated (grasped when the gripper holds it), target, ...")
+    twin.add_argument("--perception", type=pathlib.Path, default=None,
+                      help="perception output folder (masks/<role>_<name>.png) instead of --mask")
+    twin.add_argument("--out", type=pathlib.Path, required=True, help="folder for the SDFs and twin.json files")
+    twin.add_argument("--config", type=pathlib.Path, default=None, help="TwinConfig YAML")
+    twin.add_argument("--seed", type=int, default=0)
+    twin.set_defaults(func=_cmd_twin)
 
     world = sub.add_parser("world", help="the simulated reality: render Episodes, execute plans")
     wsub = world.add_subparsers(dest="world_command", metavar="WORLD_COMMAND")

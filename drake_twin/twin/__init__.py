@@ -24,3 +24,12 @@ __all__ += [
     "AlignConfig", "AlignmentError", "AlignmentResult", "Observation", "align_two_stage", "align_direct",
     "boxes_exclude_fn", "MeshRenderer",
 ]
+
+# end-to-end twin building (drake_twin.twin.builder, .batch)
+from drake_twin.twin.batch import MaskedObject, build_twins, load_perception_masks, read_mask
+from drake_twin.twin.builder import Twin, TwinConfig, TwinError, build_twin, gripper_exclude_fn
+
+__all__ += [
+    "Twin", "TwinConfig", "TwinError", "build_twin", "gripper_exclude_fn",
+    "MaskedObject", "build_twins", "load_perception_masks", "read_mask",
+]

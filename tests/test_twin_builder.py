@@ -1,0 +1,134 @@
+"""build_twin / build_twins / 'drake-twin twin' on a world-rendered Episode.
+
+Tolerances: the base camera sees the objects from 0.75 m with depth noise
+sigma = 0.5 mm + 2 mm/m^2 z^2 (about 1.6 mm); a fitted box or completed cup is
+placed from thousands of such points, so its footprint centre lands within a few
+millimetres (measured 1-2 mm); 6 mm leaves margin for the unseen back faces.
+"""
+
+from __future__ import annotations
+
+import json
+
+import cv2
+import numpy as np
+import pytest
+
+from drake_twin.cli import main
+from drake_twin.episode import Episode, RobotState, load_episode, write_episode
+from drake_twin.errors import ConfigError
+from drake_twin.config import load_config
+from drake_twin.geometry import invert, make_transform, rotation_from_rpy
+from drake_twin.twin import (TwinConfig, build_twin, build_twins, gripper_exclude_fn,
+                             load_perception_masks)
+from twin_scenes import LABELS, render_scene
+
+POSITION_TOL = 0.006  # m, see the module docstring
+
+
+@pytest.fixture(scope="module")
+def scene(tmp_path_factory):
+    view, objects, poses = render_scene(3)
+    folder = tmp_path_factory.mktemp("episode") / "episode"
+    write_episode(Episode(view=view.view, instruction="put the yellow cube next to the blue cup"), folder)
+    masks = tmp_path_factory.mktemp("masks")
+    for name in LABELS:
+        cv2.imwrite(str(masks / f"{name}.png"), view.mask(name).astype(np.uint8) * 255)
+    return {"view": view, "objects": objects, "poses": poses, "episode": folder, "masks": masks}
+
+
+def test_cube_twin_pose_mass_and_files(scene, tmp_path):
+    view = scene["view"]
+    twin = build_twin(view.view, view.mask("yellow_cube"), "yellow cube", rng=np.random.default_rng(0), out_dir=tmp_path)
+    X_true = scene["poses"]["yellow_cube"]
+    assert twin.source == "fit" and twin.kind == "box" and twin.alignment is None and twin.X_GO is None
+    assert np.linalg.norm(twin.X_WO[:3, 3] - X_true[:3, 3]) < POSITION_TOL
+    # 'yellow cube' names no material: the offline guess is solid plastic (1050 kg/m^3); the
+    # true cube is wood (55 g). The fitted 45 mm box's volume is known to ~5 %, so the
+    # twin is 1050 x 91 cm^3 = 96 g within 10 %: 1.7x the truth, the label's ambiguity.
+    assert twin.material == "plastic"
+    assert twin.mass == pytest.approx(1050.0 * 0.045 ** 3, rel=0.10)
+    summary = json.loads((tmp_path / "yellow_cube.twin.json").read_text())
+    assert summary["format"] == "drake_twin.twin/1" and summary["sdf"] == "yellow_cube.sdf"
+    assert summary["mass"] == pytest.approx(twin.mass, rel=1e-12)  # written from the same number
+    assert twin.sdf_path.is_file() and twin.mesh_path.is_file()
+
+
+def test_material_override_sets_density(scene, tmp_path):
+    view = scene["view"]
+    config = load_config(TwinConfig, "material: wood\ncollision_max_faces: 40")
+    twin = build_twin(view.view, view.mask("yellow_cube"), "yellow cube", config, rng=np.random.default_rng(0),
+                      out_dir=tmp_path)
+    # wood 600 kg/m^3: the true 55 g cube is 600 x 91 cm^3; same 10 % volume bound as above
+    assert twin.material == "wood" and twin.mass == pytest.approx(scene["objects"]["yellow_cube"].mass, rel=0.10)
+
+
+def test_grasped_twin_reports_X_GO(scene, tmp_path):
+    view = scene["view"]
+    X_WO = scene["poses"]["yellow_cube"]
+    X_WG = make_transform(rotation_from_rpy([np.pi, 0.0, 0.4]), X_WO[:3, 3] + [0.0, 0.0, 0.08])  # above, not touching
+    twin = build_twin(view.view, view.mask("yellow_cube"), "yellow cube", rng=np.random.default_rng(0),
+                      out_dir=tmp_path, robot_state=RobotState(q={}, X_WG=X_WG, gripper_width=0.05))
+    np.testing.assert_allclose(twin.X_GO, invert(X_WG) @ twin.X_WO, atol=1e-12)  # a composition: float error only
+
+
+def test_gripper_exclusion_keeps_the_held_object():
+    X_WG = make_transform(rotation_from_rpy([0.0, 0.0, 0.5]), [0.3, 0.0, 0.2])
+    is_robot = gripper_exclude_fn(X_WG, 0.05, TwinConfig())
+    p_G = np.array([[0, 0, 0], [0, 0.01, 0.01], [0, 0.031, 0], [0, -0.031, 0], [0, 0, -0.045]])
+    p_W = p_G @ X_WG[:3, :3].T + X_WG[:3, 3]
+    # between the pads (|y| < 25 mm): object; inside a 12 mm finger at |y| = 31 mm, or the palm: robot
+    assert is_robot(p_W).tolist() == [False, False, True, True, True]
+
+
+def test_perception_folder_builds_every_object(scene, tmp_path):
+    folder = tmp_path / "perception"
+    (folder / "masks").mkdir(parents=True)
+    for role, name in (("manipulated", "yellow_cube"), ("target", "blue_cup")):
+        cv2.imwrite(str(folder / "masks" / f"{role}_{name}.png"), scene["view"].mask(name).astype(np.uint8) * 255)
+    objects = load_perception_masks(folder)
+    assert [(o.role, o.name, o.label) for o in objects] == [("manipulated", "yellow_cube", "yellow cube"),
+                                                             ("target", "blue_cup", "blue cup")]
+    twins = build_twins(load_episode(scene["episode"]), folder, rng=np.random.default_rng(0), out_dir=tmp_path / "out")
+    for name, twin in twins.items():
+        assert np.linalg.norm(twin.X_WO[:2, 3] - scene["poses"][name][:2, 3]) < POSITION_TOL, name
+    listing = json.loads((tmp_path / "out" / "twins.json").read_text())
+    assert [t["role"] for t in listing["twins"]] == ["manipulated", "target"]
+
+
+def test_cli_builds_one_twin(scene, tmp_path, capsys):
+    rc = main(["twin", str(scene["episode"]), "--mask", str(scene["masks"] / "yellow_cube.png"),
+               "--label", "yellow cube", "--out", str(tmp_path)])
+    assert rc == 0
+    line = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert line["name"] == "yellow_cube" and (tmp_path / "yellow_cube.sdf").is_file()
+    assert np.linalg.norm(np.array(line["xyz"][:2]) - scene["poses"]["yellow_cube"][:2, 3]) < POSITION_TOL
+
+
+def test_cli_bad_inputs_fail_clearly(scene, tmp_path, capsys):
+    small = tmp_path / "small.png"
+    cv2.imwrite(str(small), np.full((48, 64), 255, np.uint8))
+    empty = tmp_path / "empty.png"
+    cv2.imwrite(str(empty), np.zeros((480, 640), np.uint8))
+    cases = [
+        (["--mask", str(small), "--label", "cube"], "mask is 64x48 but the image is 640x480"),
+        (["--mask", str(empty), "--label", "cube"], "mask is empty"),
+        (["--mask", str(tmp_path / "nope.png"), "--label", "cube"], "does not exist"),
+        (["--mask", str(small)], "--mask needs --label"),
+    ]
+    for extra, message in cases:
+        rc = main(["twin", str(scene["episode"]), *extra, "--out", str(tmp_path / "out")])
+        assert rc == 3, extra
+        assert message in capsys.readouterr().err
+    rc = main(["twin", str(tmp_path / "missing_episode"), "--mask", str(small), "--label", "cube", "--out", str(tmp_path)])
+    assert rc == 3 and "does not exist" in capsys.readouterr().err
+    bad_config = tmp_path / "twin.yaml"
+    bad_config.write_text("collision_faces: 10\n")
+    rc = main(["twin", str(scene["episode"]), "--mask", str(small), "--label", "cube", "--out", str(tmp_path),
+               "--config", str(bad_config)])
+    assert rc == 2 and "unknown key 'collision_faces'" in capsys.readouterr().err
+
+
+def test_config_rejects_unknown_material():
+    with pytest.raises(ConfigError, match="unknown material 'marble'. Valid choices: .*'wood'"):
+        load_config(TwinConfig, "material: marble")
