@@ -52,7 +52,7 @@ def test_brier_score_well_below_base_rate(fitted):
     base_brier = base * (1 - base)  # predicting the base rate everywhere (~0.19)
     floor = NOISE * (1 - NOISE)  # the Bayes-optimal predictor still pays the label noise
     # Threshold: the ranker must close at least a third of the gap between the
-    # base-rate predictor and the noise floor (measured: 0.132; 0.129-0.147 over 5 seeds).
+    # base-rate predictor and the noise floor (measured: 0.124; 0.124-0.143 over 5 seeds).
     assert np.isfinite(brier)
     assert brier < base_brier - (base_brier - floor) / 3.0, (brier, base_brier, floor)
 
@@ -65,7 +65,8 @@ def test_reliability_curve_near_diagonal(fitted):
     # Tolerance from the sample counts: each quantile bin holds 1000/4 = 250 test
     # labels, binomial standard error <= sqrt(0.25/250) = 0.032 (3 sigma: 0.095); the
     # model learnt each bin's frequency from ~300/4 = 75 training labels, standard
-    # error <= sqrt(0.25/75) = 0.058 (2 sigma: 0.115). Measured max deviation 0.15.
+    # error <= sqrt(0.25/75) = 0.058 (2 sigma: 0.115). Measured max deviation 0.11
+    # (0.06-0.13 over 5 seeds; 0.10-0.17 without calibration).
     tol = 3 * np.sqrt(0.25 / (len(y_test) / n_bins)) + 2 * np.sqrt(0.25 / (300 / n_bins))
     assert len(frac_pos) == n_bins
     assert np.all(np.abs(frac_pos - mean_pred) < tol), (frac_pos, mean_pred, tol)
@@ -163,15 +164,15 @@ def test_single_sample_predicts_base_rate_and_empty_is_an_error():
         SuccessRanker().fit(np.zeros((0, 4, 4)), [])
 
 
-@pytest.mark.parametrize("calibration", ["sigmoid", "isotonic"])
-def test_cross_validated_calibration_keeps_brier_low(fitted, calibration):
+@pytest.mark.parametrize("calibration", ["none", "isotonic"])
+def test_other_calibrations_keep_brier_low(fitted, calibration):
     _, X_test, y_test, _ = fitted
     rng = np.random.default_rng(0)
     X_train, y_train, _ = synthetic_task(300, rng)
     p_hat = SuccessRanker(RankerConfig(calibration=calibration)).fit(X_train, y_train).predict_proba(X_test)
     base = y_test.mean()
     # Same threshold as the default (a third of the way from base rate to floor);
-    # measured 0.125 (sigmoid) and 0.126 (isotonic).
+    # measured 0.129 (none) and 0.127 (isotonic).
     assert np.mean((p_hat - y_test) ** 2) < base * (1 - base) - (base * (1 - base) - 0.09) / 3
 
 

@@ -26,14 +26,28 @@ fitted by maximising the Laplace marginal likelihood:
 - ``translation_rotation``: 2 length scales, translation and the whole rotation.
 - ``isotropic``: one length scale; ``ard``: one per feature (12, ~4x slower).
 
-Measured on the 2-core machine (300 samples, loaded): default fit 0.6-1.0 s, ARD 4 s.
+Calibration (``RankerConfig.calibration``): the default ``sigmoid`` fits the GP on 3
+folds and Platt-scales each on its held-out third (scikit-learn's
+``CalibratedClassifierCV``, predictions averaged). Over 5 seeds of the synthetic task
+(300 poses) the largest reliability-bin deviation fell from 0.10-0.17 (``none``) to
+0.06-0.13, at about the cost of one full fit (three fits on 2/3 of the data:
+3 (2/3)^3 = 0.9 of the cubic cost). With fewer minority-class samples than folds it is
+skipped (logged). ``threshold`` / ``none`` / ``isotonic`` are the alternatives.
+
+Measured on the 2-core machine with other jobs running (``benchmarks/ranker.py``):
+default kernel, uncalibrated fit of 128 poses 0.13-0.4 s, 256 poses 0.5-1.5 s; ARD
+256 poses 1.6-2.6 s. Single-threaded BLAS is forced during fit and predict
+(``blas_threads``): multi-threaded OpenBLAS on the loaded machine made a 256 x 256
+Cholesky 45x slower.
 
 Labels may be binary outcomes or robustness fractions in ``[0, 1]`` (the share of
 perturbed rollouts that succeeded). A GP classifier needs classes, so fractions are
 either thresholded (``fraction >= 0.5`` counts as success; the default) or turned
 into ``duplicate_copies`` copies of the pose whose labels are ``round(f * copies)``
 ones and the rest zeros (duplicates keep the Laplace system well posed because it
-solves with ``I + W^1/2 K W^1/2``). Only strictly fractional labels are duplicated.
+solves with ``I + W^1/2 K W^1/2``). Only strictly fractional labels are duplicated;
+copies of one pose may land in different calibration folds, which makes the
+held-out calibration slightly optimistic.
 
 Degenerate data: with one class only (all failures, all successes, or a single
 sample) no classifier can be fitted; the ranker then predicts the smoothed base rate
@@ -68,14 +82,18 @@ class RankerConfig:
     Length scales: translation ones in metres; rotation ones in chordal units
     ``||R_1 - R_2||_F = 2 sqrt(2) sin(theta / 2)`` (0.5 ~ 20 deg, 1.0 ~ 41 deg,
     2.83 = 180 deg; a length scale well above 2.83 means "rotation does not matter").
-    ``translation_scale`` (metres) normalises the translation features and is the
-    translation length scale the optimiser starts from. ``blas_threads`` caps the
+    ``translation_scale`` (metres) normalises the translation features.
+    ``translation_length_init`` (metres) is where the optimiser starts; ``None``
+    starts it at the median pairwise distance of the training translations, which
+    avoided the "translation does not matter" local optimum that a 5 cm start fell
+    into on 4 of 6 synthetic training sets (128-256 poses over a 20 cm square). ``blas_threads`` caps the
     BLAS threads during fit / predict: on a loaded 2-core machine a multi-threaded
     256 x 256 Cholesky was measured 45x slower than a single-threaded one.
     """
 
     kernel: Literal["translation_rotation", "translation_tilt_yaw", "isotropic", "ard"] = "translation_tilt_yaw"
     translation_scale: float = 0.05
+    translation_length_init: float | None = None
     translation_length_bounds: tuple[float, float] = (0.005, 2.0)
     rotation_length_init: float = 1.5
     rotation_length_bounds: tuple[float, float] = (0.05, 20.0)
@@ -84,12 +102,14 @@ class RankerConfig:
     n_restarts: int = 0
     fractional_labels: Literal["threshold", "duplicate"] = "threshold"
     duplicate_copies: int = 4
-    calibration: Literal["none", "sigmoid", "isotonic"] = "none"
+    calibration: Literal["none", "sigmoid", "isotonic"] = "sigmoid"
     calibration_folds: int = 3
     random_seed: int = 0
     blas_threads: int | None = 1
 
     def __post_init__(self):
+        if self.translation_length_init is not None and not self.translation_length_init > 0:
+            raise ConfigError(f"translation_length_init must be > 0 metres or null, got {self.translation_length_init}")
         if not self.translation_scale > 0:
             raise ConfigError(f"translation_scale must be > 0 metres, got {self.translation_scale}")
         for name in ("translation_length_bounds", "rotation_length_bounds", "amplitude_bounds"):
@@ -190,7 +210,7 @@ class SuccessRanker:
             # A length scale at its upper bound is an expected answer ("yaw does not
             # matter"); scikit-learn warns about it, the log keeps it at debug level.
             warnings.simplefilter("always", ConvergenceWarning)
-            self._model = self._build(y_class).fit(X, y_class)
+            self._model = self._build(y_class, X[:, :3]).fit(X, y_class)
         for warning in caught:
             log.debug("GP fit: %s", warning.message)
         self.fit_seconds_ = time.perf_counter() - start
@@ -209,28 +229,36 @@ class SuccessRanker:
             keep_y.append(np.r_[np.ones(ones, int), np.zeros(k - ones, int)])
         return np.vstack(keep_X), np.concatenate(keep_y)
 
-    def _kernel(self):
+    def _kernel(self, t_features: np.ndarray):
         from sklearn.gaussian_process.kernels import RBF, ConstantKernel
 
         cfg = self.config
         t_bounds = tuple(b / cfg.translation_scale for b in cfg.translation_length_bounds)
+        if cfg.translation_length_init is not None:
+            t0 = cfg.translation_length_init / cfg.translation_scale
+        else:
+            from scipy.spatial.distance import pdist
+
+            distances = pdist(t_features[: 512])  # a subset is enough for a median
+            t0 = float(np.median(distances)) if distances.size and np.median(distances) > 0 else 1.0
+        t0 = float(np.clip(t0, *t_bounds))
         r_bounds = cfg.rotation_length_bounds
         amplitude = ConstantKernel(cfg.amplitude_init, cfg.amplitude_bounds)
         r0 = cfg.rotation_length_init
         if cfg.kernel == "translation_rotation":
-            return amplitude * BlockRBF([1.0, r0], [t_bounds, r_bounds], block_sizes=(3, 9))
+            return amplitude * BlockRBF([t0, r0], [t_bounds, r_bounds], block_sizes=(3, 9))
         if cfg.kernel == "translation_tilt_yaw":
-            return amplitude * BlockRBF([1.0, r0, r0], [t_bounds, r_bounds, r_bounds], block_sizes=(3, 3, 6))
+            return amplitude * BlockRBF([t0, r0, r0], [t_bounds, r_bounds, r_bounds], block_sizes=(3, 3, 6))
         if cfg.kernel == "isotropic":
-            return amplitude * RBF(1.0, (min(t_bounds[0], r_bounds[0]), max(t_bounds[1], r_bounds[1])))
-        return amplitude * RBF(np.r_[np.ones(3), np.full(9, r0)], np.array([t_bounds] * 3 + [r_bounds] * 9))
+            return amplitude * RBF(np.sqrt(t0 * r0), (min(t_bounds[0], r_bounds[0]), max(t_bounds[1], r_bounds[1])))
+        return amplitude * RBF(np.r_[np.full(3, t0), np.full(9, r0)], np.array([t_bounds] * 3 + [r_bounds] * 9))
 
-    def _build(self, y_class: np.ndarray):
+    def _build(self, y_class: np.ndarray, t_features: np.ndarray):
         from sklearn.gaussian_process import GaussianProcessClassifier
 
         cfg = self.config
         gpc = GaussianProcessClassifier(
-            kernel=self._kernel(), n_restarts_optimizer=cfg.n_restarts, random_state=cfg.random_seed,
+            kernel=self._kernel(t_features), n_restarts_optimizer=cfg.n_restarts, random_state=cfg.random_seed,
         )
         if cfg.calibration == "none":
             return gpc
@@ -270,14 +298,18 @@ class SuccessRanker:
     @property
     def length_scales_(self) -> dict[str, float] | None:
         """Fitted length scales of the block kernels: ``translation`` in metres, then
-        ``rotation`` (or ``tilt`` and ``yaw``) in chordal units; ``None`` for the
-        other kernels, for a constant (one-class) fit or before a fit."""
-        kernel = getattr(self._model, "kernel_", None)
-        block = getattr(kernel, "k2", None)
-        if not isinstance(block, BlockRBF):
+        ``rotation`` (or ``tilt`` and ``yaw``) in chordal units; with cross-validated
+        calibration the median over the fold models. ``None`` for the other kernels,
+        for a constant (one-class) fit or before a fit."""
+        if self._model is None:
             return None
-        names = ("translation", "rotation") if len(block.block_sizes) == 2 else ("translation", "tilt", "yaw")
-        scales = np.atleast_1d(block.length_scale).astype(float)
+        folds = getattr(self._model, "calibrated_classifiers_", None)
+        models = [c.estimator for c in folds] if folds is not None else [self._model]
+        blocks = [getattr(getattr(m, "kernel_", None), "k2", None) for m in models]
+        if not all(isinstance(b, BlockRBF) for b in blocks):
+            return None
+        names = ("translation", "rotation") if len(blocks[0].block_sizes) == 2 else ("translation", "tilt", "yaw")
+        scales = np.median([np.atleast_1d(b.length_scale).astype(float) for b in blocks], axis=0)
         out = dict(zip(names, scales.tolist()))
         out["translation"] *= self.config.translation_scale
         return out
