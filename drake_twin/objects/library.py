@@ -31,7 +31,7 @@ __all__ = ["ObjectSpec", "LibraryObject", "list_objects", "get_object", "load_li
            "library_object_sdf", "library_path"]
 
 _log = logging.getLogger(__name__)
-_GENERATOR_VERSION = "1"
+_GENERATOR_VERSION = "2"
 
 
 @dataclasses.dataclass(frozen=True)

@@ -26,7 +26,7 @@ from drake_twin.errors import ModelError, choices
 from drake_twin.objects.shapes import ShapeMeshes
 from drake_twin.paths import data_dir
 
-__all__ = ["ycb_available", "ycb_source_files", "load_ycb", "MAX_HULL_FACES", "DECOMPOSE"]
+__all__ = ["ycb_available", "ycb_source_files", "load_ycb", "load_ycb_visual", "MAX_HULL_FACES", "DECOMPOSE"]
 
 _log = logging.getLogger(__name__)
 
@@ -63,8 +63,8 @@ def ycb_source_files(source: str) -> list[pathlib.Path]:
     return [path]
 
 
-def load_ycb(source: str) -> ShapeMeshes:
-    """Visual mesh (with its texture) and convex collision pieces of ``source``, in O."""
+def load_ycb_visual(source: str) -> trimesh.Trimesh:
+    """The visual mesh of ``source`` (with its texture) in frame O, in metres."""
     (path,) = ycb_source_files(source)
     _, scale, R = _parse(source)
     mesh = trimesh.load(path, force="mesh")
@@ -73,6 +73,12 @@ def load_ycb(source: str) -> ShapeMeshes:
     mesh.apply_transform(X)
     lo, hi = mesh.bounds
     mesh.apply_translation(-np.array([(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, lo[2]]))
+    return mesh
+
+
+def load_ycb(source: str) -> ShapeMeshes:
+    """Visual mesh (with its texture) and convex collision pieces of ``source``, in O."""
+    mesh = load_ycb_visual(source)
     collision = None
     if source in DECOMPOSE:
         collision = _decompose(mesh, source)
@@ -112,6 +118,9 @@ def _decompose(mesh: trimesh.Trimesh, source: str) -> list[trimesh.Trimesh] | No
                      "so its cavity is filled for contact", source)
         return None
     coacd.set_log_level("error")
-    parts = coacd.run_coacd(coacd.Mesh(mesh.vertices, mesh.faces), threshold=0.05, max_convex_hull=16)
+    # Settings tuned for speed: about 50 s and 10 parts for the 15k-face mug on a
+    # shared 2-core machine (defaults took 285 s); the result is cached.
+    parts = coacd.run_coacd(coacd.Mesh(mesh.vertices, mesh.faces), threshold=0.1, max_convex_hull=10,
+                            resolution=1000, mcts_iterations=60, mcts_max_depth=2, preprocess_resolution=30)
     pieces = [_simplified_hull(np.asarray(v), max_faces=120) for v, _ in parts]
     return pieces
