@@ -222,3 +222,17 @@ def test_block_kernel_gradient_matches_finite_differences():
         numeric = (kernel.clone_with_theta(theta + step)(F) - kernel.clone_with_theta(theta - step)(F)) / 2e-6
         # Central differences on entries of order 1: truncation ~1e-12, rounding ~1e-10.
         np.testing.assert_allclose(gradient[:, :, j], numeric, rtol=0, atol=1e-7)
+
+
+def test_too_few_minority_samples_skips_calibration(caplog):
+    g = np.linspace(-0.1, 0.1, 6)
+    xy = np.array([(x, y) for x in g for y in g])
+    labels = np.zeros(len(xy), int)
+    labels[:2] = 1  # 2 successes < 3 calibration folds
+    with caplog.at_level(logging.INFO, logger="drake_twin.planning.ranker"):
+        ranker = SuccessRanker().fit(_grid_poses(xy), labels)
+    p = ranker.predict_proba(_grid_poses(xy))
+    assert "skipping sigmoid calibration" in caplog.text
+    # An uncalibrated GP still fits: the two successes score above the median failure
+    # (no tolerance needed: an ordering).
+    assert np.all(np.isfinite(p)) and p[:2].min() > np.median(p[2:])

@@ -86,9 +86,10 @@ class RankerConfig:
     ``translation_length_init`` (metres) is where the optimiser starts; ``None``
     starts it at the median pairwise distance of the training translations, which
     avoided the "translation does not matter" local optimum that a 5 cm start fell
-    into on 4 of 6 synthetic training sets (128-256 poses over a 20 cm square). ``blas_threads`` caps the
-    BLAS threads during fit / predict: on a loaded 2-core machine a multi-threaded
-    256 x 256 Cholesky was measured 45x slower than a single-threaded one.
+    into on 4 of 6 synthetic training sets (128-256 poses over a 20 cm square).
+    ``blas_threads`` caps the BLAS threads during fit / predict: on a loaded 2-core
+    machine a multi-threaded 256 x 256 Cholesky was measured 45x slower than a
+    single-threaded one.
     """
 
     kernel: Literal["translation_rotation", "translation_tilt_yaw", "isotropic", "ard"] = "translation_tilt_yaw"
@@ -159,8 +160,8 @@ def _as_translation_rotation(poses: Poses) -> tuple[np.ndarray, np.ndarray]:
 
 
 def pose_features(poses: Poses, translation_scale: float) -> np.ndarray:
-    """``(N, 12)`` features: translation / ``translation_scale`` then the row-major
-    rotation matrix entries (quaternion-sign invariant)."""
+    """``(N, 12)`` features: translation / ``translation_scale``, then rows 2, 0, 1 of
+    ``R_WO`` (quaternion-sign invariant; see the module docstring)."""
     p, R = _as_translation_rotation(poses)
     return np.hstack([p / translation_scale, R[:, 2, :], R[:, 0, :], R[:, 1, :]])
 
@@ -212,7 +213,10 @@ class SuccessRanker:
             warnings.simplefilter("always", ConvergenceWarning)
             self._model = self._build(y_class, X[:, :3]).fit(X, y_class)
         for warning in caught:
-            log.debug("GP fit: %s", warning.message)
+            if issubclass(warning.category, ConvergenceWarning):
+                log.debug("GP fit: %s", warning.message)
+            else:
+                warnings.warn(warning.message, warning.category, stacklevel=2)
         self.fit_seconds_ = time.perf_counter() - start
         log.debug("success ranker fitted on %d samples in %.2f s", len(y_class), self.fit_seconds_)
         return self
