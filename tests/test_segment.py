@@ -199,6 +199,41 @@ def test_colour_names_of_hsv_patches(rgb, name):
     assert sum(hist.values()) == pytest.approx(1.0, abs=1e-9) and set(hist) == set(COLOUR_NAMES)
 
 
+def test_dark_flat_object_without_depth_is_found_by_colour():
+    rng = np.random.default_rng(7)
+    shapes = [("box", ((0.0, 0.02, 0), (0.06, 0.08, 0.06)), (200, 40, 40))]
+    view, _ = _render(_oblique_camera(distance=0.7), shapes, noise=0.0005, rng=rng)
+    cable = np.zeros(view.depth.shape, bool)
+    cable[75:82, 30:90] = True  # a 7 x 60 px black strip on the table, no depth (a cable)
+    view.color[cable] = (15, 15, 15)
+    view.depth[cable] = np.nan
+    cfg = load_config(SegmenterConfig, "min_cluster_voxels: 10\nclosing_px: 0\nflat_min_area: 0.005")
+    result = segment_scene(view, cfg, rng=rng)
+    assert len(result.segments) == 2  # the box (depth) and the strip (colour)
+    iou = max((s.mask & cable).sum() / (s.mask | cable).sum() for s in result.segments)
+    # the opening and 15 px closing round the strip's corners: a few pixels of 420
+    assert iou > 0.9
+    off = segment_scene(view, load_config(SegmenterConfig, "min_cluster_voxels: 10\nclosing_px: 0\nflat_dark_value: 0"),
+                        rng=rng)
+    assert len(off.segments) == 1  # without the colour step, depth alone cannot see it
+
+
+def test_touching_cylinders_are_split_by_their_footprint():
+    rng = np.random.default_rng(8)
+    shapes = [("cylinder", ((0.0, -0.04), 0.04, 0.0, 0.08), (200, 40, 40)),
+              ("cylinder", ((0.0, 0.04), 0.04, 0.0, 0.08), (40, 40, 200))]  # touching at one line
+    view, label = _render(_oblique_camera(distance=0.7), shapes, size=(200, 150), f=200.0, noise=0.0005, rng=rng)
+    base = "min_cluster_voxels: 10\nclosing_px: 0\ngrabcut_iterations: 0\n"
+    assert len(segment_scene(view, load_config(SegmenterConfig, base), rng=rng).segments) == 1
+    result = segment_scene(view, load_config(SegmenterConfig, base + "split_min_dynamic: 0.015"), rng=rng)
+    assert len(result.segments) == 2
+    for k in (1, 2):
+        truth = label == k
+        iou = max((s.mask & truth).sum() / (s.mask | truth).sum() for s in result.segments)
+        # the watershed line sits within a few mm of the contact; bottom rims are cut by min_height
+        assert iou > 0.8, iou
+
+
 # ---------------------------------------------------------------- bad input
 
 
@@ -207,6 +242,8 @@ def test_bad_inputs_raise_clear_errors():
         load_config(SegmenterConfig, "min_hieght: 0.01")
     with pytest.raises(ConfigError, match="min_height <= core_height"):
         load_config(SegmenterConfig, "min_height: 0.05\ncore_height: 0.02")
+    with pytest.raises(ConfigError, match="flat_dark_value <= 255"):
+        load_config(SegmenterConfig, "flat_dark_value: 300")
     with pytest.raises(PerceptionError, match="need at least 5 points"):
         describe_object(Cloud(np.zeros((2, 3)), np.zeros((2, 3), np.uint8), np.zeros((2, 2), int)), np.array([0, 0, 1.0]), 0.0)
     with pytest.raises(PerceptionError, match="no pixels to name"):
@@ -239,9 +276,12 @@ def test_real_m2t2_scene_01_iou():
     assert np.degrees(np.arccos(result.table.normal_W[2])) < 1.0
     assert abs(result.table.offset) < 0.01
     ious = match_masks_iou(capture.instance_masks, [s.mask for s in result.segments])
-    # measured 0.755 over 8 objects (benchmarks/results/segmentation.md); 0.05 margin
+    # measured 0.796 over 8 objects (benchmarks/results/segmentation.md); 0.05 margin
     # for GrabCut / RANSAC differences across OpenCV and BLAS builds
-    assert np.mean(list(ious.values())) > 0.70, ious
+    assert np.mean(list(ious.values())) > 0.745, ious
+    # the black cable (59 % valid depth, flat) comes from the dark-flat-object step:
+    # measured 0.499, 0.1 margin
+    assert ious["obj_6"] > 0.4, ious
     assert ious["toy_plane"] > 0.8  # the four labelled parts come out as one object
     # the granola box held in the gripper is not a table object
     held = capture.held_masks["obj_9"]

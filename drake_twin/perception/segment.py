@@ -19,6 +19,12 @@ Steps of :func:`segment_scene`:
    mask, closed morphologically with a ``closing_px`` kernel, then (``grabcut_iterations``
    > 0) snapped to colour edges by GrabCut: on the M2T2 captures depth and colour
    are misregistered by several pixels, and this lifted the mean IoU by ~0.03.
+5. (``split_min_dynamic`` > 0, off by default) clusters whose top-down footprint has
+   bulges joined by narrow necks (objects touching side by side) are cut by a
+   watershed of the footprint's distance transform.
+6. (``flat_dark_value`` > 0) dark objects lying flat with little valid depth
+   (cables) are found by colour: dark pixels in the table's image region whose
+   depth is missing or off the table surface, away from the other segments.
 """
 
 from __future__ import annotations
@@ -32,7 +38,7 @@ import numpy as np
 
 from drake_twin.episode import CameraView
 from drake_twin.perception.cloud import Cloud, PerceptionError, pixels_to_mask, voxel_downsample, world_cloud
-from drake_twin.perception.descriptors import ObjectDescriptors, describe_object
+from drake_twin.perception.descriptors import ObjectDescriptors, describe_object, table_frame
 
 __all__ = ["SegmenterConfig", "TablePlane", "Segment", "SceneSegmentation", "fit_table_plane",
            "cluster_points", "segment_scene"]
@@ -60,6 +66,11 @@ class SegmenterConfig:
     cluster_distance: float = 0.012
     min_cluster_voxels: int = 60
     support_gap: float | None = 0.03  # None: keep clusters that float (e.g. a camera straight above)
+    split_cell: float = 0.004  # top-down occupancy grid of a cluster, for splitting touching objects
+    split_min_dynamic: float = 0.0  # > 0: split where a footprint peak has this much inscribed radius above its saddle (0.024 m: M2T2 +0.02, but it cuts the open box of cube_in_box)
+    flat_dark_value: int = 50  # 0: off; else dark (HSV value below this) flat objects with little depth, e.g. cables
+    flat_table_band: float = 0.004  # valid depth this close to the table is table, not a flat object
+    flat_min_area: float = 5e-4  # fraction of the image a flat object must cover
     closing_px: int = 5
     grabcut_iterations: int = 3  # > 0: snap each mask to colour edges (depth and colour may be misregistered)
     grabcut_margin_px: int = 15
@@ -72,6 +83,9 @@ class SegmenterConfig:
         if not 0 <= self.min_height <= self.core_height < self.max_height:
             raise ValueError(f"need 0 <= min_height <= core_height < max_height, got "
                              f"{self.min_height}, {self.core_height}, {self.max_height}")
+        if not (0 <= self.flat_dark_value <= 255 and self.split_min_dynamic >= 0 and self.split_cell > 0):
+            raise ValueError(f"need 0 <= flat_dark_value <= 255, split_min_dynamic >= 0, split_cell > 0; got "
+                             f"{self.flat_dark_value}, {self.split_min_dynamic}, {self.split_cell}")
         if self.plane_iterations < 1 or self.plane_sample_points < 3 or self.min_cluster_voxels < 1 or self.closing_px < 0:
             raise ValueError("plane_iterations and min_cluster_voxels must be >= 1, closing_px >= 0")
 
@@ -208,6 +222,64 @@ def _cluster_with_attachment(p_W: np.ndarray, height: np.ndarray, config: Segmen
     return labels
 
 
+def _split_touching(p_W: np.ndarray, labels: np.ndarray, R_WT: np.ndarray, config: SegmenterConfig) -> np.ndarray:
+    """Split clusters whose top-down footprint has several bulges joined by narrow
+    necks (objects side by side that touch): watershed of the footprint's distance
+    transform from its maxima of at least ``split_min_dynamic`` dynamic."""
+    import cv2
+    from scipy.ndimage import binary_fill_holes
+    from skimage.morphology import h_maxima
+    from skimage.measure import label as cc_label
+    from skimage.segmentation import watershed
+
+    out = labels.copy()
+    next_label = labels.max(initial=-1) + 1
+    cell = config.split_cell
+    for k in range(labels.max(initial=-1) + 1):
+        members = np.flatnonzero(labels == k)
+        if len(members) < 50:
+            continue
+        xy = p_W[members] @ R_WT[:, :2]
+        ij = np.floor((xy - xy.min(axis=0)) / cell).astype(np.int64) + 2
+        occ = np.zeros(tuple(ij.max(axis=0) + 3), np.uint8)
+        occ[ij[:, 0], ij[:, 1]] = 1
+        occ = cv2.morphologyEx(occ, cv2.MORPH_CLOSE, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5)))
+        occ = binary_fill_holes(occ).astype(np.uint8)
+        dt = cv2.distanceTransform(occ, cv2.DIST_L2, 5) * cell
+        peaks = cc_label(h_maxima(dt, config.split_min_dynamic) > 0)
+        if peaks.max() < 2:
+            continue
+        basins = watershed(-dt, peaks, mask=occ > 0)
+        piece = basins[ij[:, 0], ij[:, 1]]
+        for b in range(2, peaks.max() + 1):
+            out[members[piece == b]] = next_label
+            next_label += 1
+    return out
+
+
+def _flat_dark_masks(view: CameraView, cloud: Cloud, height: np.ndarray, claimed: np.ndarray,
+                     config: SegmenterConfig) -> list[np.ndarray]:
+    """Masks of dark objects lying flat on the table (cables): depth cameras return
+    little or nothing on them, so they are found by colour, as dark pixels inside the
+    table's image region whose depth is missing or off the table surface."""
+    import cv2
+
+    shape = claimed.shape
+    on_table = np.zeros(shape, np.uint8)
+    flat = np.abs(height) < config.flat_table_band
+    on_table[cloud.pixels[flat, 0], cloud.pixels[flat, 1]] = 1
+    big = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (41, 41))
+    region = cv2.morphologyEx(on_table, cv2.MORPH_CLOSE, big) > 0
+    value = cv2.cvtColor(np.ascontiguousarray(view.color[:, :, :3]), cv2.COLOR_RGB2HSV)[:, :, 2]
+    near = cv2.dilate((claimed > 0).astype(np.uint8), np.ones((9, 9), np.uint8)) > 0
+    candidate = ((value < config.flat_dark_value) & region & (on_table == 0) & ~near).astype(np.uint8)
+    candidate = cv2.morphologyEx(candidate, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
+    candidate = cv2.morphologyEx(candidate, cv2.MORPH_CLOSE, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (15, 15)))
+    count, comp, stats, _ = cv2.connectedComponentsWithStats(candidate, connectivity=8)
+    min_area = config.flat_min_area * shape[0] * shape[1]
+    return [comp == c for c in range(1, count) if stats[c, cv2.CC_STAT_AREA] >= min_area]
+
+
 def _grabcut(color: np.ndarray, mask: np.ndarray, iterations: int, margin: int) -> np.ndarray:
     """Refine ``mask`` by GrabCut in its bounding box grown by ``margin`` pixels: the
     eroded mask is sure foreground, the mask probable foreground, a ``margin`` ring
@@ -269,6 +341,8 @@ def segment_scene(view: CameraView, config: SegmenterConfig | None = None, *, rn
         keep[np.flatnonzero(keep)[is_robot]] = False
     above, above_height = cloud.select(keep), height[keep]
     labels = _cluster_with_attachment(above.p_W, above_height, config)
+    if config.split_min_dynamic > 0:
+        labels = _split_touching(above.p_W, labels, table_frame(table.normal_W), config)
     shape = (view.intrinsics.height, view.intrinsics.width)
     segments: list[Segment] = []
     order = np.argsort(labels, kind="stable")
@@ -283,6 +357,7 @@ def segment_scene(view: CameraView, config: SegmenterConfig | None = None, *, rn
     claimed = np.zeros(shape, dtype=np.int32)
     for i, m in enumerate(raw):
         claimed[m] = i + 1
+    flat_masks = _flat_dark_masks(view, cloud, height, claimed, config) if config.flat_dark_value > 0 else []
     for i, (segment, m) in enumerate(zip(segments, raw)):
         if config.closing_px > 1:
             import cv2
@@ -296,6 +371,11 @@ def segment_scene(view: CameraView, config: SegmenterConfig | None = None, *, rn
         segment.mask = m
         if config.describe:
             segment.descriptors = describe_object(segment.cloud, table.normal_W, table.offset, view.color, m)
+    for m in flat_masks:
+        segment = Segment(id=len(segments), mask=m, cloud=cloud.select(m[cloud.pixels[:, 0], cloud.pixels[:, 1]]))
+        if config.describe and len(segment.cloud) >= 5:
+            segment.descriptors = describe_object(segment.cloud, table.normal_W, table.offset, view.color, m)
+        segments.append(segment)
     seconds = time.perf_counter() - start
     log.info("segment_scene: %d segments from %d above-table points in %.2f s", len(segments), len(above), seconds)
     return SceneSegmentation(table=table, segments=segments, seconds=seconds)
