@@ -7,15 +7,12 @@ import math
 
 import numpy as np
 
-import world_robot_standin
 from drake_twin.cli import main
 from drake_twin.episode import load_episode
 from drake_twin.plan import save_plan
 from drake_twin.world.session import load_session
 
 from test_world_execute import grasp_plan
-
-world_robot_standin.install_if_missing()
 
 
 def test_render_then_execute_grasp(tmp_path, capsys):

@@ -1,13 +1,11 @@
-"""Plan execution in the world: hand-written correct plans solve two tasks through
-both phases, wrong plans fail with a reason. The robot is the real Gen3 Lite when
-``drake_twin.sim.robot`` exists, else the gantry stand-in of world_robot_standin."""
+"""Plan execution in the world: hand-written correct plans solve three tasks through
+both phases with the Kinova Gen3 Lite, wrong plans fail with a reason."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-import world_robot_standin
 from drake_twin.episode import load_episode
 from drake_twin.errors import ScenarioError
 from drake_twin.geometry import invert, make_transform, rotation_from_rpy
@@ -16,9 +14,7 @@ from drake_twin.world import kinematics as kin
 from drake_twin.world.execute import execute_plan
 from drake_twin.world.session import load_session, start_session
 
-world_robot_standin.install_if_missing()
-
-_DOWN = np.diag([1.0, -1.0, -1.0])  # tool z down, y flipped: a top-down grasp
+from drake_twin.errors import PlanningError
 
 
 def _lift(X: np.ndarray, dz: float) -> np.ndarray:
@@ -40,29 +36,60 @@ def _descent(X_top, X_bottom, steps: int = 4):
     return [_lift(X_bottom, (X_top[2, 3] - X_bottom[2, 3]) * (1 - k / steps)) for k in range(steps + 1)]
 
 
+def _top_down(world, u_W: np.ndarray) -> np.ndarray:
+    """R_WG of a top-down grasp closing along the horizontal world direction ``u_W``."""
+    pad = world.robot_config.pad
+    c, a = np.asarray(pad.closing_axis_in_tool, float), np.asarray(pad.approach_axis_in_tool, float)
+    M_G = np.column_stack([c, a, np.cross(c, a)])
+    down = np.array([0.0, 0.0, -1.0])
+    M_W = np.column_stack([u_W, down, np.cross(u_W, down)])
+    return M_W @ M_G.T
+
+
 def grasp_plan(session, name: str, *, offset=(0.0, 0.0)) -> Plan:
+    """Top-down grasp at mid-height, closing across the object's narrower horizontal side."""
     world = session.world
     X_WO = world.object_poses()[name]
-    height = float(np.ptp(world.objects[name].vertices_O[:, 2]))
-    X_WG = make_transform(X_WO[:3, :3] @ _DOWN, X_WO[:3, 3] + [offset[0], offset[1], height / 2])
-    poses = _descent(_lift(X_WG, 0.12), X_WG) + [_lift(X_WG, 0.15)]
-    names, times, q = _path(world, poses)
+    verts = world.objects[name].vertices_O
+    height = float(np.ptp(verts[:, 2]))
+    narrow = 0 if np.ptp(verts[:, 0]) <= np.ptp(verts[:, 1]) else 1
+    p = X_WO[:3, 3] + [offset[0], offset[1], height / 2]
+    for sign in (1.0, -1.0):  # a parallel jaw grasp is the same turned by pi: try both
+        X_WG = make_transform(_top_down(world, sign * X_WO[:3, narrow]), p)
+        try:
+            poses = _descent(_lift(X_WG, 0.12), X_WG) + [_lift(X_WG, 0.15)]
+            names, times, q = _path(world, poses)
+            break
+        except PlanningError:
+            continue
+    else:
+        raise PlanningError(f"no reachable top-down grasp of {name}")
     t_close = times[-2] + 0.1
     times[-1] += 0.3  # time for the close before lifting
     return Plan(phase="grasp", robot="kinova_gen3_lite", trajectory=JointTrajectory(names, times, q),
                 gripper=(GripperCommand(t_close, "close", 0.045),), grasp=GraspTarget(name, X_WG, 0.045))
 
 
-def place_plan(session, X_WO_target: np.ndarray) -> Plan:
+def place_plan(session, X_WO_target: np.ndarray, *, symmetry: int = 4) -> Plan:
+    """Release the held object at ``X_WO_target`` (or that pose turned about the vertical
+    by a multiple of 2 pi / ``symmetry``, for symmetric objects, whichever is reachable)."""
     world = session.world
     name, X_GO = session.held  # a hand-written plan may use the true X_GO (the planner estimates it)
-    X_WG = X_WO_target @ invert(X_GO)
-    poses = _descent(_lift(X_WG, 0.12), X_WG) + [_lift(X_WG, 0.12)]
-    names, times, q = _path(world, poses)
+    for k in range(symmetry):
+        X_WO = X_WO_target @ make_transform(rotation_from_rpy([0.0, 0.0, 2 * np.pi * k / symmetry]))
+        X_WG = X_WO @ invert(X_GO)
+        try:
+            names, times, q = _path(world, _descent(_lift(X_WG, 0.12), X_WG) + [_lift(X_WG, 0.12)])
+            break
+        except PlanningError:
+            continue
+    else:
+        raise PlanningError(f"no reachable release pose for {name}")
     t_open = times[-2] + 0.1
     times[-1] += 0.3
     return Plan(phase="place", robot="kinova_gen3_lite", trajectory=JointTrajectory(names, times, q),
-                gripper=(GripperCommand(t_open, "open", 0.085),), place=PlaceTarget(name, X_WO_target, X_WG))
+                gripper=(GripperCommand(t_open, "open", kin.gripper_width(world) + 0.01),),
+                place=PlaceTarget(name, X_WO, X_WG))
 
 
 def _upright_at(xyz, yaw: float = 0.0):
@@ -140,3 +167,16 @@ def test_plan_for_unknown_joints_or_robot_is_refused():
     other = Plan(phase="grasp", robot="panda", trajectory=plan.trajectory, gripper=plan.gripper, grasp=plan.grasp)
     with pytest.raises(PlanFormatError, match="plan is for robot 'panda'"):
         execute_plan(session, other)
+
+
+def test_cutlery_bridge_succeeds():
+    session = start_session("cutlery_bridge", 0)
+    assert execute_plan(session, grasp_plan(session, "cutlery_box")).success
+    P = session.world.object_poses()
+    mid = (P["support_box_a"][:3, 3] + P["support_box_b"][:3, 3]) / 2
+    # Long axis across the supports (they are apart along y), 1 cm above their 80 mm tops.
+    target = _upright_at([mid[0], mid[1], 0.09], yaw=np.pi / 2)
+    report = execute_plan(session, place_plan(session, target, symmetry=2))
+    assert report.task_success, report.reason
+    # Resting on the supports: the box bottom within 5 mm of their tops (settling, compliance).
+    assert abs(report.X_WO["cutlery_box"][2, 3] - 0.08) < 0.005

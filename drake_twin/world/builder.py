@@ -91,6 +91,23 @@ def _proximity(mu_s: float, mu_d: float, *, compliant: bool, modulus: float = 1e
     return props
 
 
+# Largest hydroelastic pressure gradient E / half-thickness (Pa/m) of a collision piece.
+# Drake's compliant field rises from 0 at the surface to E at the piece's interior, so a
+# 2 mm wall at E = 1e7 is 1e10 Pa/m: a 60 g can on it blew up at h = 2 ms; at 1e8 Pa/m a
+# cube dropped into the 80 g white box still flipped it in 2 of 6 seeds; 3e7 Pa/m (a 4.5 cm
+# cube at 6.8e5 Pa, a 2 mm wall at 3e4 Pa) settled 6/6 in 0.25 s and sinks a resting
+# cube only ~10 um.
+MAX_PRESSURE_GRADIENT = 3e7
+
+
+def _piece_modulus(piece, modulus: float) -> float:
+    """``modulus`` capped so the piece's pressure gradient stays <= MAX_PRESSURE_GRADIENT."""
+    import trimesh
+
+    extents = trimesh.load(piece, force="mesh").bounding_box_oriented.primitive.extents
+    return float(min(modulus, MAX_PRESSURE_GRADIENT * float(np.min(extents)) / 2.0))
+
+
 def _add_object(plant, obj: TrueObject):
     from pydrake.geometry import Convex, Mesh
     from pydrake.math import RigidTransform
@@ -110,7 +127,7 @@ def _add_object(plant, obj: TrueObject):
         plant.RegisterVisualGeometry(body, GeometryInstance(RigidTransform(), Mesh(str(obj.visual_mesh)), f"{obj.name}_visual"))
     for i, piece in enumerate(obj.collision_meshes):
         props = _proximity(obj.static_friction, obj.dynamic_friction, compliant=True,
-                           modulus=obj.hydroelastic_modulus, dissipation=obj.dissipation)
+                           modulus=_piece_modulus(piece, obj.hydroelastic_modulus), dissipation=obj.dissipation)
         plant.RegisterCollisionGeometry(body, RigidTransform(), Convex(str(piece)), f"{obj.name}_collision_{i}", props)
     return body
 

@@ -9,8 +9,8 @@ How the world executes, and why:
   have pushed that object away or stopped.
 - **Grasp: attach at the true relative pose.** When the plan closes the gripper the
   world checks geometrically which object lies between the finger pads (true
-  surface samples inside the pad slab of the tool frame G: closing along G's y,
-  approach along +z) and whether it fits (object width between the gripper's
+  surface samples inside the pad slab given by the robot config's pad geometry in
+  the tool frame G) and whether it fits (object width between the gripper's
   min and max opening). If so, the object is attached at its true ``X_GO`` at that
   moment plus small execution noise; otherwise the grasp fails with the reason.
   Attaching is far more robust than simulating finger friction on a kinematic arm,
@@ -101,23 +101,28 @@ def _surface_points(world, name: str) -> np.ndarray:
 
 
 def _between_pads(world, X_WG: np.ndarray, open_width: float) -> tuple[str | None, float, str]:
-    """Which object the closing fingers catch: ``(name, width across the pads, reason)``."""
-    spec, cfg = world.scenario.robot, world.robot_config
+    """Which object the closing fingers catch: ``(name, width across the pads, reason)``.
+    The pad slab is the robot config's pad geometry (``RobotConfig.pad``) in the tool frame."""
+    cfg = world.robot_config
+    pad = cfg.pad
+    centre = np.asarray(pad.center_in_tool, dtype=float)
+    closing = np.asarray(pad.closing_axis_in_tool, dtype=float)
+    approach = np.asarray(pad.approach_axis_in_tool, dtype=float)
+    across = np.cross(approach, closing)
     X_GW = invert(X_WG)
     best, best_count, best_width, nearest = None, 0, 0.0, (np.inf, None)
     for name, X_WO in world.object_poses().items():
-        p_G = transform_points(X_GW @ X_WO, _surface_points(world, name))
-        d = float(np.min(np.linalg.norm(p_G - [0, 0, spec.pad_offset_z], axis=1)))
+        p = transform_points(X_GW @ X_WO, _surface_points(world, name)) - centre
+        d = float(np.min(np.linalg.norm(p, axis=1)))
         nearest = min(nearest, (d, name), key=lambda t: t[0])
-        slab = (np.abs(p_G[:, 0]) <= spec.pad_height / 2) & (np.abs(p_G[:, 2] - spec.pad_offset_z) <= spec.pad_depth / 2)
-        inside = slab & (np.abs(p_G[:, 1]) <= open_width / 2)
+        c, a, w = p @ closing, p @ approach, p @ across
+        inside = (np.abs(w) <= pad.width / 2) & (np.abs(a) <= pad.depth / 2) & (np.abs(c) <= open_width / 2)
         if inside.sum() > best_count:
-            y = p_G[inside, 1]
-            best, best_count, best_width = name, int(inside.sum()), float(y.max() - y.min())
+            best, best_count, best_width = name, int(inside.sum()), float(c[inside].max() - c[inside].min())
     if best is None or best_count < 10:
         return None, 0.0, f"gripper closed on nothing: no object between the pads (nearest: {nearest[1]!r}, {nearest[0] * 1000:.0f} mm from the pad centre)"
-    if best_width < cfg.min_gripper_width:
-        return None, best_width, f"'{best}' is {best_width * 1000:.1f} mm across the pads, thinner than the closed gripper ({cfg.min_gripper_width * 1000:.1f} mm)"
+    if best_width <= max(cfg.min_gripper_width, 0.002):
+        return None, best_width, f"'{best}' is only {best_width * 1000:.1f} mm across the pads: the fingers slip off"
     return best, best_width, f"holding '{best}' ({best_width * 1000:.1f} mm across the pads)"
 
 
@@ -228,7 +233,12 @@ def execute_plan(session, plan: Plan, *, out: str | pathlib.Path | None = None) 
                     session.held = None
                     kin.set_gripper_width(world, cmd.width if cmd.width is not None else world.robot_config.max_gripper_width)
                     target_ignore.add(name)  # the released object may touch the opening fingers
-                    report.timings["settle_sim_s"], _ = settle(world)
+                    before = world.object_poses()
+                    try:
+                        report.timings["settle_sim_s"], _ = settle(world)
+                    except RuntimeError as exc:  # NaN from a diverging contact solve
+                        world.set_object_poses(before)
+                        failure = failure or f"the world's contact simulation diverged after the release ({exc})"
                 else:
                     kin.set_gripper_width(world, cmd.width if cmd.width is not None else world.robot_config.max_gripper_width)
         if failure is None:

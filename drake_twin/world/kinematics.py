@@ -82,7 +82,7 @@ def set_home(world) -> None:
     cfg = world.robot_config
     spec_q = world.scenario.robot.q if world.scenario.robot is not None else None
     set_arm_positions(world, spec_q if spec_q is not None else dict(cfg.home_q))
-    set_gripper_width(world, cfg.max_gripper_width)
+    set_gripper_width(world, getattr(cfg, "home_gripper_width", cfg.max_gripper_width))
 
 
 def tool_pose(world) -> np.ndarray:

@@ -120,11 +120,6 @@ class RobotSpec:
     config: str = "kinova_gen3_lite"
     base_pose: dict[str, Any] = field(default_factory=lambda: {"xyz": [0.0, 0.0, 0.0]})
     q: dict[str, float] | None = None  # initial arm joints (rad); None = the config's home
-    # Pads region in the tool frame G used to decide whether a closing gripper holds
-    # the object: closing along G's y, approach along +z; metres.
-    pad_depth: float = 0.035
-    pad_height: float = 0.025
-    pad_offset_z: float = 0.0
 
 
 @dataclass(frozen=True)
