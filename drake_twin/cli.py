@@ -48,6 +48,21 @@ def _cmd_twin(args) -> int:
     return twin(args)
 
 
+def _cmd_perceive(args) -> int:
+    import numpy as np
+
+    from drake_twin.config import load_config
+    from drake_twin.perception.pipeline import PerceptionConfig, load_perceive_input, perceive, write_perception
+
+    config = load_config(PerceptionConfig, args.config)
+    episode, up_W, robot_mask_fn = load_perceive_input(args.episode)
+    perception = perceive(episode, args.instruction, config, rng=np.random.default_rng(args.seed), up_W=up_W,
+                          robot_mask_fn=robot_mask_fn)
+    write_perception(perception, args.out, config)
+    print((args.out / "summary.txt").read_text(), end="")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="drake-twin", description=__doc__.splitlines()[0])
     parser.add_argument("-v", "--verbose", action="store_true", help="log debug messages")
@@ -76,6 +91,14 @@ def build_parser() -> argparse.ArgumentParser:
     twin.add_argument("--config", type=pathlib.Path, default=None, help="TwinConfig YAML")
     twin.add_argument("--seed", type=int, default=0)
     twin.set_defaults(func=_cmd_twin)
+
+    perceive = sub.add_parser("perceive", help="TaskSpec, grounded masks/clouds and ranked grasps for an Episode")
+    perceive.add_argument("episode", help="Episode folder, or a real capture: m2t2:00, 6dof:blue_mug, graspnet:example")
+    perceive.add_argument("instruction", nargs="?", default=None, help="default: the Episode's instruction.txt")
+    perceive.add_argument("--out", type=pathlib.Path, required=True, help="output folder (written atomically)")
+    perceive.add_argument("--config", type=pathlib.Path, default=None, help="PerceptionConfig YAML")
+    perceive.add_argument("--seed", type=int, default=0)
+    perceive.set_defaults(func=_cmd_perceive)
 
     world = sub.add_parser("world", help="the simulated reality: render Episodes, execute plans")
     wsub = world.add_subparsers(dest="world_command", metavar="WORLD_COMMAND")

@@ -46,7 +46,72 @@ from drake_twin.perception.segment import (
     segment_scene,
 )
 
+# grounding, grasps, grasp check, the perceive pipeline (heavy imports stay inside functions)
+from drake_twin.perception.grasp_check import (
+    GraspCheck,
+    GraspCheckConfig,
+    check_grasp_geometric,
+    check_grasp_vlm,
+    points_between_pads,
+)
+from drake_twin.perception.grasps import (
+    GraspConfig,
+    GraspSet,
+    GripperGeometry,
+    grasp_distances,
+    instance_filter,
+    points_in_gripper,
+    sample_antipodal_grasps,
+)
+from drake_twin.perception.grounding import (
+    NOUN_PRIORS,
+    GroundedObject,
+    Grounding,
+    GroundingConfig,
+    describe_segments,
+    ground_taskspec,
+    score_refs,
+)
+from drake_twin.perception.pipeline import (
+    AnyGraspConfig,
+    AnyGraspSource,
+    Perception,
+    PerceptionConfig,
+    draw_grasps,
+    load_perceive_input,
+    perceive,
+    write_perception,
+)
+
 __all__ = [
+    # grounding, grasps, grasp check, perceive
+    "NOUN_PRIORS",
+    "AnyGraspConfig",
+    "AnyGraspSource",
+    "GraspCheck",
+    "GraspCheckConfig",
+    "GraspConfig",
+    "GraspSet",
+    "GripperGeometry",
+    "GroundedObject",
+    "Grounding",
+    "GroundingConfig",
+    "Perception",
+    "PerceptionConfig",
+    "check_grasp_geometric",
+    "check_grasp_vlm",
+    "describe_segments",
+    "draw_grasps",
+    "grasp_distances",
+    "ground_taskspec",
+    "instance_filter",
+    "load_perceive_input",
+    "perceive",
+    "points_between_pads",
+    "points_in_gripper",
+    "sample_antipodal_grasps",
+    "score_refs",
+    "write_perception",
     # instruction → TaskSpec
     "ORIENTATIONS",
     "QUALIFIERS",
