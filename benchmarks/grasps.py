@@ -6,7 +6,7 @@ time per object, with a picture of the top grasps over the image.
 6dof_graspnet_demo: the capture's own segmented object cloud is the object; the table
 plane comes from the offline segmenter (camera frame = world, up unknown).
 graspnet_baseline_example: every segment the offline segmenter finds in the clutter.
-Writes grasps.md (the table) and grasps_<capture>.png.
+Writes grasps.md (the table); the pictures grasps_<capture>.png go to the cache folder.
 """
 
 from __future__ import annotations
@@ -37,7 +37,14 @@ def run_object(p_obj, scene, table, view, cfg, rng):
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=pathlib.Path, default=pathlib.Path(__file__).parent / "results")
+    parser.add_argument("--pictures", type=pathlib.Path, default=None,
+                        help="folder for the pictures (default: drake_twin.paths.cache_dir()/benchmarks/grasps; "
+                             "they show the real captures, which stay out of the repository)")
     args = parser.parse_args()
+    from drake_twin.paths import cache_dir
+
+    pictures = args.pictures or cache_dir() / "benchmarks" / "grasps"
+    pictures.mkdir(parents=True, exist_ok=True)
     import cv2
 
     if not (data_dir() / "6dof_graspnet_demo").is_dir():
@@ -55,7 +62,7 @@ def main() -> None:
         rows.append((f"6dof/{name}", len(p_obj), len(grasps), len(kept), int(kept.observed_pair.sum()),
                      float(np.median(kept.width)) if len(kept) else float("nan"), seconds))
         picture = draw_grasps(view.color, kept, view.X_WC, view.intrinsics, cfg.gripper, top=5)
-        cv2.imwrite(str(args.out / f"grasps_6dof_{name}.png"), cv2.cvtColor(picture, cv2.COLOR_RGB2BGR))
+        cv2.imwrite(str(pictures / f"grasps_6dof_{name}.png"), cv2.cvtColor(picture, cv2.COLOR_RGB2BGR))
     cap = load_graspnet_example()
     view = cap.episode.view
     seg = segment_scene(view, SegmenterConfig(describe=False), rng=np.random.default_rng(0), up_W=None)
@@ -66,7 +73,7 @@ def main() -> None:
         rows.append((f"graspnet/segment{s.id}", len(s.cloud), len(grasps), len(kept), int(kept.observed_pair.sum()),
                      float(np.median(kept.width)) if len(kept) else float("nan"), seconds))
         picture = draw_grasps(picture, kept, view.X_WC, view.intrinsics, cfg.gripper, top=1)
-    cv2.imwrite(str(args.out / "grasps_graspnet_example.png"), cv2.cvtColor(picture, cv2.COLOR_RGB2BGR))
+    cv2.imwrite(str(pictures / "grasps_graspnet_example.png"), cv2.cvtColor(picture, cv2.COLOR_RGB2BGR))
     lines = ["# Antipodal grasps on real captures", "",
              "`benchmarks/grasps.py`, default `GraspConfig` (300 samples, Gen3 Lite 85 mm gripper, mirror "
              "completion on), instance filter tau = 1 cm. Times on the 2-core development machine "
