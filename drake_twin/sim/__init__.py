@@ -1,5 +1,7 @@
-"""drake_twin.sim (see docs/architecture.md)."""
+"""drake_twin.sim (see docs/architecture.md): planning plants built from twin SDFs
++ the robot, IK, contact rollouts and the outcome camera. Decides nothing."""
 
+from drake_twin.sim.ik import IKConfig, IKResult, solve_ik
 from drake_twin.sim.robot import (
     PadGeometry,
     RobotConfig,
@@ -10,6 +12,17 @@ from drake_twin.sim.robot import (
     gripper_width,
     load_robot_config,
 )
+from drake_twin.sim.rollout import (
+    Candidate,
+    CandidateResult,
+    Outcome,
+    Perturbation,
+    PerturbationConfig,
+    evaluate_candidate,
+    rollout,
+    sample_perturbations,
+)
+from drake_twin.sim.scene import PlanningScene, RobotSpec, SceneSpec, SimSettings, TableSpec, TwinSpec, build_scene
 
 __all__ = [
     "PadGeometry",
@@ -20,4 +33,22 @@ __all__ = [
     "gripper_positions",
     "gripper_width",
     "load_robot_config",
+    "IKConfig",
+    "IKResult",
+    "solve_ik",
+    "PlanningScene",
+    "RobotSpec",
+    "SceneSpec",
+    "SimSettings",
+    "TableSpec",
+    "TwinSpec",
+    "build_scene",
+    "Candidate",
+    "CandidateResult",
+    "Outcome",
+    "Perturbation",
+    "PerturbationConfig",
+    "evaluate_candidate",
+    "rollout",
+    "sample_perturbations",
 ]
