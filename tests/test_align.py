@@ -203,3 +203,24 @@ def test_dinov2_configured_without_torch_or_weights_fails_clearly(meshes, tmp_pa
     assert str(missing) in str(info.value)
     with pytest.raises(AdapterUnavailableError, match="no weights path"):
         align_two_stage(meshes[name], obs, load_config(AlignConfig, "features: dinov2"), rng=np.random.default_rng(0))
+
+
+def _flip_prone_mug_pose():
+    """Case 2 of the seeded mug set measured in benchmarks/results/alignment.md: refining
+    only the best coarse hypothesis (refine_hypotheses=1, no flips) returns the mug
+    turned 180 degrees (10.7 mm, 180.0 deg)."""
+    rng = np.random.default_rng(11)
+    for _ in range(3):
+        X = make_transform(rotation_from_rpy([rng.uniform(-0.3, 0.3), rng.uniform(-0.3, 0.3),
+                                              rng.uniform(-np.pi, np.pi)]), [0.0, 0.02, 0.06])
+    return X
+
+
+def test_flip_hypotheses_fix_the_mug_flip(meshes):
+    X_WO = _flip_prone_mug_pose()
+    obs = observe(meshes["mug"], X_WO, 0.11, np.random.default_rng(102))
+    result = align_two_stage(meshes["mug"], obs, AlignConfig(), rng=np.random.default_rng(202))
+    dp, da = pose_errors(result.X_WO, X_WO)
+    assert dp < POSITION_TOL and da < ANGLE_TOL, (dp, np.degrees(da))  # same bounds as above
+    with pytest.raises(ConfigError, match="refine_hypotheses must be >= 1"):
+        load_config(AlignConfig, "refine_hypotheses: 0")

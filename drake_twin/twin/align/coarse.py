@@ -18,7 +18,7 @@ the ``appearance_top_k`` best.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -118,6 +118,9 @@ class CoarseResult:
     score: float
     scores: np.ndarray     # (num_rotations,) score of every grid hypothesis before the local search
     renders: int
+    # (X_WO, scale, score) of the best hypotheses, best first, pairwise at least
+    # config.hypothesis_separation apart in rotation; [0] is the result above.
+    candidates: list = field(default_factory=list)
 
 
 def _render(renderer: MeshRenderer, crop: CropView, X_VO: np.ndarray, scale: float, radius: float) -> np.ndarray:
@@ -196,7 +199,20 @@ def coarse_search(renderer: MeshRenderer, rotations: np.ndarray, crop: CropView,
         order = _appearance_rerank(renderer, crop, order[: config.appearance_top_k], poses, scales, scores,
                                    radius_O, config, features)
     best_i = int(order[0])
-    return CoarseResult(crop.X_WV @ poses[best_i], float(scales[best_i]), float(scores[best_i]), grid_scores, renders)
+    distinct: list[int] = []
+    for i in order:
+        R_i = poses[i][:3, :3]
+        if all(_angle(R_i, poses[j][:3, :3]) > config.hypothesis_separation for j in distinct):
+            distinct.append(int(i))
+        if len(distinct) == config.refine_hypotheses:
+            break
+    candidates = [(crop.X_WV @ poses[i], float(scales[i]), float(scores[i])) for i in distinct]
+    return CoarseResult(crop.X_WV @ poses[best_i], float(scales[best_i]), float(scores[best_i]), grid_scores, renders,
+                        candidates)
+
+
+def _angle(R_a: np.ndarray, R_b: np.ndarray) -> float:
+    return float(np.arccos(np.clip((np.trace(R_a.T @ R_b) - 1.0) / 2.0, -1.0, 1.0)))
 
 
 def _appearance_rerank(renderer, crop, top, poses, scales, scores, radius_O, config, features):

@@ -15,7 +15,7 @@ import time
 import numpy as np
 import trimesh
 
-from drake_twin.geometry import invert, make_transform, transform_points
+from drake_twin.geometry import invert, make_transform, rotation_from_axis_angle, transform_points
 from drake_twin.twin.align.coarse import CropView, coarse_search, crop_points, make_crop, score_depth
 from drake_twin.twin.align.refine import auto_voxel, bbox_scale_ratio, evaluate, register, sorted_extents
 from drake_twin.twin.align.rotations import super_fibonacci_rotations
@@ -62,6 +62,41 @@ def _model_partial(renderer: MeshRenderer, crop: CropView, X_WO: np.ndarray, sca
     return transform_points(crop.X_WV, crop_points(crop, depth, observed=False)), depth
 
 
+def _flipped(X_WO: np.ndarray, scale: float, center_O: np.ndarray, axis: np.ndarray) -> np.ndarray:
+    """``X_WO`` turned 180 degrees about ``axis`` of frame O through the box centre
+    ``center_O`` (unit-mesh coordinates; ``p_W = X_WO @ (scale p_O)``)."""
+    R = rotation_from_axis_angle(axis, np.pi)
+    return X_WO @ make_transform(R, scale * (center_O - R @ center_O))
+
+
+def _refine(renderer: MeshRenderer, crop_hi, p_WP: np.ndarray, X_WO: np.ndarray, scale: float, radius_O: float,
+            voxel: float, config: AlignConfig, rng: np.random.Generator, *,
+            ransac: bool = True) -> tuple[np.ndarray, float, float]:
+    """Bbox scale + RANSAC/ICP rounds from one coarse hypothesis (``ransac=False``: ICP
+    only); returns ``(X_WO, scale, score)`` with the re-rendered depth score of the result."""
+    X_WO = X_WO.copy()
+    best_score = -np.inf
+    for round_ in range(config.refine_rounds):
+        p_model, _ = _model_partial(renderer, crop_hi, X_WO, scale, radius_O)
+        if len(p_model) < 30:
+            raise AlignmentError("the model's rendered partial cloud is (almost) empty at the coarse pose")
+        k = float(np.clip(bbox_scale_ratio(p_model, p_WP), 0.7, 1.4))
+        m = p_model.mean(axis=0)
+        X_WO[:3, 3] = m + k * (X_WO[:3, 3] - m)
+        scale *= k
+        p_model, _ = _model_partial(renderer, crop_hi, X_WO, scale, radius_O)
+        candidates = register(p_model, p_WP, config, rng, voxel=voxel, use_ransac=ransac and round_ == 0)
+        best_score = -np.inf
+        for candidate in candidates:
+            X_candidate = candidate.T_W @ X_WO
+            _, depth = _model_partial(renderer, crop_hi, X_candidate, scale, radius_O)
+            candidate_score = score_depth(depth, crop_hi, config)
+            if candidate_score > best_score:
+                best_score, X_best = candidate_score, X_candidate
+        X_WO = X_best
+    return X_WO, float(scale), float(best_score)
+
+
 def align_two_stage(mesh: trimesh.Trimesh, observation: Observation, config: AlignConfig | None = None, *,
                     rng: np.random.Generator, exclude_fn=None, X_WG: np.ndarray | None = None,
                     renderer: MeshRenderer | None = None, features=None) -> AlignmentResult:
@@ -100,25 +135,22 @@ def align_two_stage(mesh: trimesh.Trimesh, observation: Observation, config: Ali
     t = time.perf_counter()
     crop_hi = make_crop(obs, p_WP, config.refine_render_size, config.crop_margin, exclude_fn)
     voxel = auto_voxel(p_WP, config)
-    X_WO, scale = coarse.X_WO.copy(), coarse.scale
-    for round_ in range(config.refine_rounds):
-        p_model, _ = _model_partial(renderer, crop_hi, X_WO, scale, radius_O)
-        if len(p_model) < 30:
-            raise AlignmentError("the model's rendered partial cloud is (almost) empty at the coarse pose")
-        k = float(np.clip(bbox_scale_ratio(p_model, p_WP), 0.7, 1.4))
-        m = p_model.mean(axis=0)
-        X_WO[:3, 3] = m + k * (X_WO[:3, 3] - m)
-        scale *= k
-        p_model, _ = _model_partial(renderer, crop_hi, X_WO, scale, radius_O)
-        candidates = register(p_model, p_WP, config, rng, voxel=voxel, use_ransac=round_ == 0)
-        best_score = -np.inf
-        for candidate in candidates:
-            X_candidate = candidate.T_W @ X_WO
-            _, depth = _model_partial(renderer, crop_hi, X_candidate, scale, radius_O)
-            candidate_score = score_depth(depth, crop_hi, config)
-            if candidate_score > best_score:
-                best_score, X_best = candidate_score, X_candidate
-        X_WO = X_best
+    # Refine the best few distinct hypotheses fully and keep the one whose re-rendered
+    # depth agrees best with the observation: a coarse score cannot always tell an
+    # object from its 180-degree flip (a mug's handle seen edge-on), a refined one can.
+    starts = [(X, s, True) for X, s, _ in coarse.candidates or [(coarse.X_WO, coarse.scale, coarse.score)]]
+    if config.flip_hypotheses:  # the best hypothesis turned 180 deg about each box axis: ICP only
+        starts += [(_flipped(coarse.X_WO, coarse.scale, center_O, axis), coarse.scale, False) for axis in np.eye(3)]
+    refined, failures = [], []
+    for X, s, ransac in starts:
+        try:
+            refined.append(_refine(renderer, crop_hi, p_WP, X, s, radius_O, voxel, config, rng, ransac=ransac))
+        except AlignmentError as exc:  # this hypothesis renders (almost) nothing; others may
+            failures.append(str(exc))
+    if not refined:
+        raise AlignmentError(failures[0])
+    X_WO, scale, _ = max(refined, key=lambda r: r[2])
+    _LOG.info("refine: %d hypotheses, re-rendered scores %s", len(refined), [round(r[2], 3) for r in refined])
     p_model, _ = _model_partial(renderer, crop_hi, X_WO, scale, radius_O)
     threshold = config.icp_threshold if config.icp_threshold is not None else 2.0 * voxel
     rmse, fitness = evaluate(p_model, p_WP, threshold, voxel)

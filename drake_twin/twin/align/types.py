@@ -57,6 +57,9 @@ class AlignConfig:
     icp_threshold: float | None = None         # ICP correspondence distance (m); None: 2 voxels
     icp_iterations: int = 60
     refine_rounds: int = 2                     # bbox scale + RANSAC/ICP rounds, re-rendering the model side
+    refine_hypotheses: int = 2                 # distinct coarse hypotheses fully refined; best re-rendered score wins
+    hypothesis_separation: float = 0.5236      # rad (30 deg): refined hypotheses differ at least this much
+    flip_hypotheses: bool = True               # also refine the best one turned 180 deg about each box axis (ICP)
     direct_points: int = 5000                  # surface samples of the whole mesh in the direct baseline
 
     def __post_init__(self):
@@ -74,6 +77,8 @@ class AlignConfig:
             raise ValueError(f"voxel_size must be positive metres or null, got {self.voxel_size}")
         if self.icp_threshold is not None and self.icp_threshold <= 0:
             raise ValueError(f"icp_threshold must be positive metres or null, got {self.icp_threshold}")
+        if self.refine_hypotheses < 1 or self.hypothesis_separation < 0:
+            raise ValueError("refine_hypotheses must be >= 1 and hypothesis_separation >= 0 rad")
         if self.refine_rounds < 1 or self.ransac_iterations < 1 or self.icp_iterations < 1:
             raise ValueError("refine_rounds, ransac_iterations and icp_iterations must be >= 1")
 
