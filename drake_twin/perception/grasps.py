@@ -69,6 +69,9 @@ class GripperGeometry:
                  "pad_depth": "pad_depth", "finger_thickness": "finger_thickness"}
         values = {ours: float(getattr(robot_config, theirs)) for theirs, ours in names.items()
                   if getattr(robot_config, theirs, None) is not None}
+        pad = getattr(robot_config, "pad", None)  # drake_twin.sim.robot.PadGeometry
+        if pad is not None:
+            values.update(pad_width=float(pad.width), pad_depth=float(pad.depth), finger_thickness=float(pad.thickness))
         return cls(**values)
 
 

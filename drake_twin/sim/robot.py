@@ -52,6 +52,20 @@ class PadGeometry:
             if abs(np.linalg.norm(getattr(self, name)) - 1.0) > 1e-6:
                 raise ValueError(f"pad.{name} must be a unit vector, got {getattr(self, name)}")
 
+    def X_TG(self) -> np.ndarray:
+        """The grasp frame G of the grasp samplers (``drake_twin.perception.grasps``:
+        origin at the pads' centre, +y the closing axis, +z the approach, x = y × z)
+        expressed in the tool frame T. A grasp pose ``X_WG`` becomes the tool target
+        ``X_WT = X_WG @ inv(X_TG)``."""
+        y = np.asarray(self.closing_axis_in_tool, dtype=float)
+        z = np.asarray(self.approach_axis_in_tool, dtype=float)
+        if abs(float(y @ z)) > 1e-6:
+            raise ValueError("pad.closing_axis_in_tool and approach_axis_in_tool must be perpendicular")
+        X = np.eye(4)
+        X[:3, :3] = np.column_stack([np.cross(y, z), y, z])
+        X[:3, 3] = self.center_in_tool
+        return X
+
 
 @dataclass(frozen=True)
 class RobotConfig:
