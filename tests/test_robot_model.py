@@ -372,3 +372,19 @@ def test_robot_renders_in_vtk(config):
     # Dark grey / black like the real arm: diffuse 0.18 and 0.08 under VTK's default light
     # stay far below the light-blue background (~204-255); median below 100 of 255.
     assert np.median(rgb[hit].mean(axis=1)) < 100
+
+
+@pytest.mark.slow
+@needs_vendor
+def test_committed_sdf_is_the_generator_output(config):
+    """The committed model is exactly what tools/fit_kinova_collision.py writes (3-6 min)."""
+    import importlib.util
+
+    from drake_twin.paths import REPO_ROOT
+
+    spec = importlib.util.spec_from_file_location("fit_kinova_collision", REPO_ROOT / "tools/fit_kinova_collision.py")
+    tool = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(tool)
+    text, _ = tool.build_sdf(VENDOR)
+    # Exact text: the fit is deterministic (no random choices), so any drift is a real change.
+    assert text == config.model.read_text()
