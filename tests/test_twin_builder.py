@@ -84,16 +84,16 @@ def test_gripper_exclusion_keeps_the_held_object():
 def test_perception_folder_builds_every_object(scene, tmp_path):
     folder = tmp_path / "perception"
     (folder / "masks").mkdir(parents=True)
-    for role, name in (("manipulated", "yellow_cube"), ("target", "blue_cup")):
+    for role, name in (("manipulated", "yellow_cube"), ("target0", "blue_cup")):
         cv2.imwrite(str(folder / "masks" / f"{role}_{name}.png"), scene["view"].mask(name).astype(np.uint8) * 255)
     objects = load_perception_masks(folder)
     assert [(o.role, o.name, o.label) for o in objects] == [("manipulated", "yellow_cube", "yellow cube"),
-                                                             ("target", "blue_cup", "blue cup")]
+                                                             ("target0", "blue_cup", "blue cup")]
     twins = build_twins(load_episode(scene["episode"]), folder, rng=np.random.default_rng(0), out_dir=tmp_path / "out")
     for name, twin in twins.items():
         assert np.linalg.norm(twin.X_WO[:2, 3] - scene["poses"][name][:2, 3]) < POSITION_TOL, name
     listing = json.loads((tmp_path / "out" / "twins.json").read_text())
-    assert [t["role"] for t in listing["twins"]] == ["manipulated", "target"]
+    assert [t["role"] for t in listing["twins"]] == ["manipulated", "target0"]
 
 
 def test_cli_builds_one_twin(scene, tmp_path, capsys):
@@ -132,3 +132,15 @@ def test_cli_bad_inputs_fail_clearly(scene, tmp_path, capsys):
 def test_config_rejects_unknown_material():
     with pytest.raises(ConfigError, match="unknown material 'marble'. Valid choices: .*'wood'"):
         load_config(TwinConfig, "material: marble")
+
+
+def test_gripper_exclusion_from_the_robot_pad_geometry():
+    from drake_twin.sim.robot import load_robot_config
+
+    pad = load_robot_config("kinova_gen3_lite").pad
+    X_WT = make_transform(rotation_from_rpy([np.pi, 0.0, 0.3]), [0.4, 0.0, 0.2])
+    is_robot = gripper_exclude_fn(X_WT, 0.05, TwinConfig(), pad=pad)
+    X_WP = X_WT @ pad.X_TG()  # y: closing axis, origin between the pads
+    finger = X_WP[:3, 3] + X_WP[:3, 1] * (0.025 + pad.thickness / 2)
+    # the pads' centre (where the held object is) is kept, the middle of a finger pad is robot
+    assert is_robot(np.array([X_WP[:3, 3], finger])).tolist() == [False, True]

@@ -7,15 +7,18 @@ Perception output folder (written by ``drake-twin perceive``)::
       masks/<role>_<name>.png       one mask per task object, e.g. manipulated_yellow_cube.png,
                                     target_white_box.png (non-zero = object)
 
-The role is the file name up to its first underscore; the rest is the object's
-name, and its label (underscores read as spaces) is what the mesh source and the
-material guess see. Folders of plain ``masks/<name>.png`` work too (no role).
+The role is the file name's prefix (``manipulated``, ``target0``, ...); the rest is
+the object's name. Its label — what the mesh source and the material guess see —
+is the ref's words from ``summary.json`` (``objects[].key/ref``) when present, else
+the name with underscores read as spaces. Plain ``masks/<name>.png`` work too (no role).
 """
 
 from __future__ import annotations
 
+import json
 import logging
 import pathlib
+import re
 from dataclasses import dataclass
 
 import numpy as np
@@ -24,12 +27,12 @@ from drake_twin.episode import Episode
 from drake_twin.runtime.files import atomic_write_json
 from drake_twin.twin.builder import Twin, TwinConfig, TwinError, build_twin
 
-__all__ = ["MaskedObject", "read_mask", "load_perception_masks", "build_twins", "ROLES"]
+__all__ = ["MaskedObject", "read_mask", "load_perception_masks", "build_twins", "ROLE_PATTERN"]
 
 log = logging.getLogger(__name__)
 
-ROLES = ("manipulated", "target", "distractor", "object")
-"""File-name prefixes read as roles (anything else is part of the name)."""
+ROLE_PATTERN = re.compile(r"^(manipulated|target\d*|distractor\d*|object\d*)_(.+)$")
+"""File-name prefixes read as roles (``target0_basket``: role 'target0'); others are part of the name."""
 
 
 @dataclass(frozen=True)
@@ -62,15 +65,29 @@ def load_perception_masks(folder: str | pathlib.Path) -> list[MaskedObject]:
     if not mask_dir.is_dir():
         raise TwinError(f"perception folder '{folder}' has no masks/ folder (expected masks/<role>_<name>.png, "
                         "as written by 'drake-twin perceive')")
+    labels = _summary_labels(folder)
     objects = []
     for path in sorted(mask_dir.glob("*.png")):
-        role, _, rest = path.stem.partition("_")
-        if role not in ROLES or not rest:
-            role, rest = None, path.stem
-        objects.append(MaskedObject(rest, rest.replace("_", " "), role, read_mask(path)))
+        match = ROLE_PATTERN.match(path.stem)
+        role, rest = (match.group(1), match.group(2)) if match else (None, path.stem)
+        label = labels.get(path.stem, rest.replace("_", " "))
+        objects.append(MaskedObject(rest, label, role, read_mask(path)))
     if not objects:
         raise TwinError(f"perception folder '{folder}': masks/ holds no PNG files")
     return objects
+
+
+def _summary_labels(folder: pathlib.Path) -> dict[str, str]:
+    """Mask key -> the TaskSpec ref's words, from ``summary.json`` when it has them."""
+    path = folder / "summary.json"
+    if not path.is_file():
+        return {}
+    try:
+        data = json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise TwinError(f"{path}: not valid JSON ({exc})") from None
+    rows = data.get("objects", []) if isinstance(data, dict) else []
+    return {str(r["key"]): str(r["ref"]) for r in rows if isinstance(r, dict) and "key" in r and r.get("ref")}
 
 
 def build_twins(episode: Episode, objects: list[MaskedObject] | str | pathlib.Path, config: TwinConfig | None = None,

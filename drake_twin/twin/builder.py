@@ -15,9 +15,10 @@ Steps of :func:`build_twin` (each one a module of this package):
 
 Grasped objects: with ``robot_state`` (its ``X_WG``) the result also holds
 ``X_GO = inv(X_WG) @ X_WO``; the gripper's points are removed with ``exclude_fn``
-or, when none is given, with :func:`gripper_exclude_fn` (two finger boxes and the
-palm in the tool frame G: +z approach, fingers closing along y). The robot model's
-own geometry (``drake_twin.sim.robot``) can be passed the same way as an ``exclude_fn``.
+or, when none is given, with :func:`gripper_exclude_fn`: two finger boxes and the
+palm at ``X_WG``, sized and oriented by the robot model's pad geometry
+(``drake_twin.sim.robot.load_robot_config(robot_state.robot).pad``) when it loads.
+Arm links other than the fingers are not excluded (pass an ``exclude_fn`` for them).
 """
 
 from __future__ import annotations
@@ -87,6 +88,7 @@ class TwinConfig:
     gripper_palm_size: tuple[float, float, float] = (0.06, 0.10, 0.04)
     gripper_palm_z: float = -0.045
     gripper_margin: float = 0.004
+    library_collision: bool = True  # library meshes collide through the library's own convex pieces
 
     def __post_init__(self):
         if self.collision_max_faces < 4:
@@ -147,16 +149,36 @@ class Twin:
         }
 
 
-def gripper_exclude_fn(X_WG: np.ndarray, gripper_width: float | None, config: TwinConfig) -> ExcludeFn:
-    """Boxes of the gripper at ``X_WG``: two fingers at ``±(width/2 + finger_y/2)`` along
-    G's y (the pads face each other), centred ``finger_z/2`` along the approach axis,
-    and the palm behind them. Points between the pads (the held object) are kept."""
+def gripper_exclude_fn(X_WG: np.ndarray, gripper_width: float | None, config: TwinConfig, *,
+                       pad=None) -> ExcludeFn:
+    """Boxes of the gripper at tool pose ``X_WG``: two fingers either side of the closing
+    axis at ``±(width/2 + thickness/2)`` and the palm behind them; points between the
+    pads (the held object) are kept. ``pad``: the robot's
+    :class:`drake_twin.sim.robot.PadGeometry` (closing / approach axes and pad size in
+    the tool frame); without it the closing axis is G's y, the approach G's z and the
+    finger box ``config.gripper_finger_size``."""
     width = 0.04 if gripper_width is None else float(gripper_width)
-    fx, fy, fz = config.gripper_finger_size
-    boxes = [(np.asarray(X_WG) @ make_transform(None, [0.0, side * (width / 2 + fy / 2), 0.0]), (fx, fy, fz))
-             for side in (-1.0, 1.0)]
-    boxes.append((np.asarray(X_WG) @ make_transform(None, [0.0, 0.0, config.gripper_palm_z]), config.gripper_palm_size))
+    X_WG = np.asarray(X_WG, dtype=float)
+    if pad is not None:
+        X_GP = pad.X_TG()  # pad frame: y closing, z approach, origin between the pads
+        size = (pad.width, pad.thickness, pad.depth)
+    else:
+        X_GP, size = np.eye(4), tuple(config.gripper_finger_size)
+    X_WP = X_WG @ X_GP
+    boxes = [(X_WP @ make_transform(None, [0.0, side * (width / 2 + size[1] / 2), 0.0]), size) for side in (-1.0, 1.0)]
+    boxes.append((X_WP @ make_transform(None, [0.0, 0.0, config.gripper_palm_z]), config.gripper_palm_size))
     return boxes_exclude_fn(boxes, margin=config.gripper_margin)
+
+
+def _robot_pad(robot_state: RobotState):
+    """The named robot's pad geometry, or None when its model cannot be loaded."""
+    try:
+        from drake_twin.sim.robot import load_robot_config
+
+        return load_robot_config(robot_state.robot).pad
+    except (ImportError, DrakeTwinError) as exc:
+        log.info("twin: no pad geometry for robot %r (%s); using config.gripper_finger_size", robot_state.robot, exc)
+        return None
 
 
 def _check_mask(view: CameraView, mask) -> np.ndarray:
@@ -210,6 +232,25 @@ def _choose_material(label, rgb, view, mask, config, vlm, library) -> str:
     return guess_material(label, name_colour(rgb)[0])
 
 
+def _library_pieces(source, scale: float) -> list[trimesh.Trimesh] | None:
+    """The library object's convex collision pieces scaled like its mesh, or None when
+    the source is not an object-library mesh. A single hull of an open box or cup is
+    solid: nothing could go "in" it in simulation; the library's pieces (bottom plate +
+    walls) keep containers hollow."""
+    if source.source != "library":
+        return None
+    from drake_twin.objects import get_object, list_objects
+
+    if source.kind not in list_objects():
+        return None
+    pieces = []
+    for path in get_object(source.kind).collision_meshes:
+        piece = trimesh.load(path, force="mesh")
+        piece.apply_scale(scale)
+        pieces.append(piece)
+    return pieces or None
+
+
 def _export(mesh: trimesh.Trimesh, path: pathlib.Path) -> pathlib.Path:
     plain = trimesh.Trimesh(np.asarray(mesh.vertices), np.asarray(mesh.faces), process=False)
     path.write_text(trimesh.exchange.obj.export_obj(plain, include_normals=True, include_color=False,
@@ -238,7 +279,7 @@ def build_twin(view: CameraView, mask, label: str, config: TwinConfig | None = N
             raise TwinError("robot_state has no X_WG: the grasped case needs the tool pose")
         X_WG = np.asarray(robot_state.X_WG, dtype=float)
         if exclude_fn is None:
-            exclude_fn = gripper_exclude_fn(X_WG, robot_state.gripper_width, config)
+            exclude_fn = gripper_exclude_fn(X_WG, robot_state.gripper_width, config, pad=_robot_pad(robot_state))
     exclude_fn = as_exclude_fn(exclude_fn)
     if table_height is None:
         table_height, table_normal = _table_plane(view, mask, config, rng)
@@ -270,7 +311,9 @@ def build_twin(view: CameraView, mask, label: str, config: TwinConfig | None = N
     material_name = _choose_material(label, rgb, view, mask, config, vlm, library)
     material = library[material_name]
     props = mass_properties(mesh, material.density, shell_thickness=material.shell_thickness)
-    pieces = convex_collision(mesh, max_faces=config.collision_max_faces, decompose=config.collision_decompose)
+    pieces = _library_pieces(source, scale) if config.library_collision else None
+    if pieces is None:
+        pieces = convex_collision(mesh, max_faces=config.collision_max_faces, decompose=config.collision_decompose)
     rgba = tuple(float(c) for c in np.append(rgb.mean(axis=0) / 255.0, 1.0))
     with tempfile.TemporaryDirectory(prefix="drake_twin_twin_") as tmp:
         tmp = pathlib.Path(tmp)
