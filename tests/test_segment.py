@@ -12,6 +12,7 @@ from drake_twin.geometry import CameraIntrinsics, look_at
 from drake_twin.paths import data_dir
 from drake_twin.perception.cloud import Cloud, PerceptionError, world_cloud
 from drake_twin.perception.descriptors import COLOUR_NAMES, describe_object, name_colour
+from drake_twin.perception.refine import estimate_image_shift, shift_mask
 from drake_twin.perception.segment import SegmenterConfig, cluster_points, fit_table_plane, segment_scene
 
 # ---------------------------------------------------------------- ray casting
@@ -234,6 +235,40 @@ def test_touching_cylinders_are_split_by_their_footprint():
         assert iou > 0.8, iou
 
 
+# ---------------------------------------------------------------- depth-to-colour registration
+
+
+def _blocks_image(rng):
+    """A 240 x 320 colour image of four flat blocks on a textured table, and their label image."""
+    color = np.clip(rng.normal((140, 100, 60), 8, (240, 320, 3)), 0, 255).astype(np.uint8)  # wood-like noise
+    labels = np.zeros((240, 320), np.int32)
+    for k, (v0, u0, v1, u1, rgb) in enumerate([(40, 30, 110, 100, (210, 40, 40)), (60, 160, 150, 220, (40, 60, 200)),
+                                               (150, 60, 210, 140, (230, 210, 40)), (130, 240, 200, 300, (240, 240, 240))]):
+        color[v0:v1, u0:u1] = rgb
+        labels[v0:v1, u0:u1] = k + 1
+    return color, labels
+
+
+@pytest.mark.parametrize("shift", [(5, -7), (-12, 3), (0, 9)])
+def test_image_shift_is_recovered_from_colour_edges(shift):
+    color, labels = _blocks_image(np.random.default_rng(9))
+    # depth masks drawn 'shift' px off the colour: the estimate moves them back
+    misregistered = np.roll(labels, (-shift[0], -shift[1]), axis=(0, 1))
+    dv, du = estimate_image_shift(color, misregistered, 16)
+    # block edges are sharp and straight: the chamfer minimum is at the true shift (1 px: rounding of the blurred edge)
+    assert abs(dv - shift[0]) <= 1 and abs(du - shift[1]) <= 1, (dv, du)
+    moved = shift_mask(misregistered > 0, dv, du)
+    assert (moved & (labels > 0)).sum() / (moved | (labels > 0)).sum() > 0.95  # within 1 px on 60-90 px blocks
+
+
+def test_registered_images_are_not_shifted():
+    color, labels = _blocks_image(np.random.default_rng(10))
+    # outlines already on the (3 px wide) edges: no shift, although +-1 px scores alike
+    assert estimate_image_shift(color, labels, 16) == (0, 0)
+    assert estimate_image_shift(color, np.zeros_like(labels), 16) == (0, 0)  # no outline: nothing to tell
+    assert estimate_image_shift(color, labels, 0) == (0, 0)  # off
+
+
 # ---------------------------------------------------------------- bad input
 
 
@@ -242,6 +277,8 @@ def test_bad_inputs_raise_clear_errors():
         load_config(SegmenterConfig, "min_hieght: 0.01")
     with pytest.raises(ConfigError, match="min_height <= core_height"):
         load_config(SegmenterConfig, "min_height: 0.05\ncore_height: 0.02")
+    with pytest.raises(ConfigError, match="align_max_shift_px must be >= 0"):
+        load_config(SegmenterConfig, "align_max_shift_px: -1")
     with pytest.raises(ConfigError, match="flat_dark_value <= 255"):
         load_config(SegmenterConfig, "flat_dark_value: 300")
     with pytest.raises(PerceptionError, match="need at least 5 points"):

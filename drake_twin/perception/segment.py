@@ -39,6 +39,7 @@ import numpy as np
 from drake_twin.episode import CameraView
 from drake_twin.perception.cloud import Cloud, PerceptionError, pixels_to_mask, voxel_downsample, world_cloud
 from drake_twin.perception.descriptors import ObjectDescriptors, describe_object, table_frame
+from drake_twin.perception.refine import estimate_image_shift, flat_dark_masks, grabcut_refine, shift_mask
 
 __all__ = ["SegmenterConfig", "TablePlane", "Segment", "SceneSegmentation", "fit_table_plane",
            "cluster_points", "segment_scene"]
@@ -72,6 +73,7 @@ class SegmenterConfig:
     flat_table_band: float = 0.004  # valid depth this close to the table is table, not a flat object
     flat_min_area: float = 5e-4  # fraction of the image a flat object must cover
     closing_px: int = 5
+    align_max_shift_px: int = 24  # > 0: shift the depth masks onto the colour edges (estimate_image_shift), up to this far
     grabcut_iterations: int = 3  # > 0: snap each mask to colour edges (depth and colour may be misregistered)
     grabcut_margin_px: int = 15
     describe: bool = True
@@ -86,6 +88,8 @@ class SegmenterConfig:
         if not (0 <= self.flat_dark_value <= 255 and self.split_min_dynamic >= 0 and self.split_cell > 0):
             raise ValueError(f"need 0 <= flat_dark_value <= 255, split_min_dynamic >= 0, split_cell > 0; got "
                              f"{self.flat_dark_value}, {self.split_min_dynamic}, {self.split_cell}")
+        if self.align_max_shift_px < 0:
+            raise ValueError(f"align_max_shift_px must be >= 0 (0: off), got {self.align_max_shift_px}")
         if self.plane_iterations < 1 or self.plane_sample_points < 3 or self.min_cluster_voxels < 1 or self.closing_px < 0:
             raise ValueError("plane_iterations and min_cluster_voxels must be >= 1, closing_px >= 0")
 
@@ -257,60 +261,6 @@ def _split_touching(p_W: np.ndarray, labels: np.ndarray, R_WT: np.ndarray, confi
     return out
 
 
-def _flat_dark_masks(view: CameraView, cloud: Cloud, height: np.ndarray, claimed: np.ndarray,
-                     config: SegmenterConfig) -> list[np.ndarray]:
-    """Masks of dark objects lying flat on the table (cables): depth cameras return
-    little or nothing on them, so they are found by colour, as dark pixels inside the
-    table's image region whose depth is missing or off the table surface."""
-    import cv2
-
-    shape = claimed.shape
-    on_table = np.zeros(shape, np.uint8)
-    flat = np.abs(height) < config.flat_table_band
-    on_table[cloud.pixels[flat, 0], cloud.pixels[flat, 1]] = 1
-    big = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (41, 41))
-    region = cv2.morphologyEx(on_table, cv2.MORPH_CLOSE, big) > 0
-    value = cv2.cvtColor(np.ascontiguousarray(view.color[:, :, :3]), cv2.COLOR_RGB2HSV)[:, :, 2]
-    near = cv2.dilate((claimed > 0).astype(np.uint8), np.ones((9, 9), np.uint8)) > 0
-    candidate = ((value < config.flat_dark_value) & region & (on_table == 0) & ~near).astype(np.uint8)
-    candidate = cv2.morphologyEx(candidate, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
-    candidate = cv2.morphologyEx(candidate, cv2.MORPH_CLOSE, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (15, 15)))
-    count, comp, stats, _ = cv2.connectedComponentsWithStats(candidate, connectivity=8)
-    min_area = config.flat_min_area * shape[0] * shape[1]
-    return [comp == c for c in range(1, count) if stats[c, cv2.CC_STAT_AREA] >= min_area]
-
-
-def _grabcut(color: np.ndarray, mask: np.ndarray, iterations: int, margin: int) -> np.ndarray:
-    """Refine ``mask`` by GrabCut in its bounding box grown by ``margin`` pixels: the
-    eroded mask is sure foreground, the mask probable foreground, a ``margin`` ring
-    probable background, the rest of the box sure background."""
-    import cv2
-
-    v, u = np.nonzero(mask)
-    if len(v) < 20:
-        return mask
-    h, w = mask.shape
-    v0, v1 = max(0, v.min() - 2 * margin), min(h, v.max() + 2 * margin + 1)
-    u0, u1 = max(0, u.min() - 2 * margin), min(w, u.max() + 2 * margin + 1)
-    m = mask[v0:v1, u0:u1].astype(np.uint8)
-    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * margin + 1, 2 * margin + 1))
-    ring = cv2.dilate(m, kernel)
-    sure = cv2.erode(m, kernel)
-    labels = np.full(m.shape, cv2.GC_BGD, np.uint8)
-    labels[ring > 0] = cv2.GC_PR_BGD
-    labels[m > 0] = cv2.GC_PR_FGD
-    labels[sure > 0] = cv2.GC_FGD
-    crop = np.ascontiguousarray(color[v0:v1, u0:u1, ::-1])
-    bgd, fgd = np.zeros((1, 65)), np.zeros((1, 65))
-    cv2.setRNGSeed(0)  # GrabCut's k-means initialisation: fixed, so results repeat
-    cv2.grabCut(crop, labels, None, bgd, fgd, iterations, cv2.GC_INIT_WITH_MASK)
-    out = np.zeros_like(mask)
-    out[v0:v1, u0:u1] = (labels == cv2.GC_FGD) | (labels == cv2.GC_PR_FGD)
-    # colour that cannot tell object from table (a brown box on wood) may lose most of
-    # the mask: then the depth mask is the better answer
-    return out if out.sum() >= 0.5 * mask.sum() else mask
-
-
 def segment_scene(view: CameraView, config: SegmenterConfig | None = None, *, rng: np.random.Generator,
                   robot_mask_fn: RobotMaskFn | None = None, up_W: np.ndarray | None = (0.0, 0.0, 1.0)) -> SceneSegmentation:
     """Segment the objects resting on the table in ``view`` (see the module docstring).
@@ -353,20 +303,32 @@ def segment_scene(view: CameraView, config: SegmenterConfig | None = None, *, rn
                 and np.count_nonzero(above_height[members] < config.support_gap) < _MIN_SUPPORT_POINTS):
             continue  # floats above the table: held object or robot link
         segments.append(Segment(id=len(segments), mask=np.zeros(0, bool), cloud=above.select(members)))
+    import cv2
+
     raw = [pixels_to_mask(s.cloud.pixels, shape) for s in segments]
+    close = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (max(config.closing_px, 1),) * 2)
+    if config.align_max_shift_px > 0 and raw:
+        outlines = np.zeros(shape, dtype=np.int32)
+        for i, m in enumerate(raw):
+            outlines[cv2.morphologyEx(m.astype(np.uint8), cv2.MORPH_CLOSE, close) > 0] = i + 1
+        dv, du = estimate_image_shift(view.color, outlines, config.align_max_shift_px)
+        raw = [shift_mask(m, dv, du) for m in raw]
+    else:
+        dv, du = 0, 0
     claimed = np.zeros(shape, dtype=np.int32)
     for i, m in enumerate(raw):
         claimed[m] = i + 1
-    flat_masks = _flat_dark_masks(view, cloud, height, claimed, config) if config.flat_dark_value > 0 else []
+    flat_masks = []
+    if config.flat_dark_value > 0:
+        on_table = pixels_to_mask(cloud.pixels[np.abs(height) < config.flat_table_band], shape)
+        flat_masks = flat_dark_masks(view.color, on_table, claimed, dark_value=config.flat_dark_value,
+                                     min_area=config.flat_min_area)
     for i, (segment, m) in enumerate(zip(segments, raw)):
         if config.closing_px > 1:
-            import cv2
-
-            kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (config.closing_px, config.closing_px))
-            m = cv2.morphologyEx(m.astype(np.uint8), cv2.MORPH_CLOSE, kernel).astype(bool)
+            m = cv2.morphologyEx(m.astype(np.uint8), cv2.MORPH_CLOSE, close).astype(bool)
             m &= (claimed == 0) | (claimed == i + 1)
         if config.grabcut_iterations > 0:
-            m = _grabcut(view.color, m, config.grabcut_iterations, config.grabcut_margin_px)
+            m = grabcut_refine(view.color, m, config.grabcut_iterations, config.grabcut_margin_px)
             m &= (claimed == 0) | (claimed == i + 1)
         segment.mask = m
         if config.describe:
@@ -377,5 +339,6 @@ def segment_scene(view: CameraView, config: SegmenterConfig | None = None, *, rn
             segment.descriptors = describe_object(segment.cloud, table.normal_W, table.offset, view.color, m)
         segments.append(segment)
     seconds = time.perf_counter() - start
-    log.info("segment_scene: %d segments from %d above-table points in %.2f s", len(segments), len(above), seconds)
+    log.info("segment_scene: %d segments from %d above-table points, depth->colour shift (%d, %d) px, in %.2f s",
+             len(segments), len(above), dv, du, seconds)
     return SceneSegmentation(table=table, segments=segments, seconds=seconds)
