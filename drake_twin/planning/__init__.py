@@ -42,3 +42,18 @@ __all__ = [
     "interaction_region",
     "sample_translations",
 ]
+
+# task -> success condition, judges, candidates, trajectories, the plan() orchestrator
+from drake_twin.planning.candidates import CandidateConfig, PlaceCandidates, check_reachability, sample_place_candidates
+from drake_twin.planning.judges import BothJudge, GeometricJudge, JudgeConfig, TwinGeometry, VLMJudge, make_judge
+from drake_twin.planning.planner import PlanConfig, decide_phase, plan
+from drake_twin.planning.taskmap import ORIENTATION_PREDICATES, RELATION_PREDICATES, success_condition
+from drake_twin.planning.trajectory import SceneChecker, Segment, TrajectoryConfig, solve_waypoints
+
+__all__ += [
+    "CandidateConfig", "PlaceCandidates", "check_reachability", "sample_place_candidates",
+    "BothJudge", "GeometricJudge", "JudgeConfig", "TwinGeometry", "VLMJudge", "make_judge",
+    "PlanConfig", "decide_phase", "plan",
+    "ORIENTATION_PREDICATES", "RELATION_PREDICATES", "success_condition",
+    "SceneChecker", "Segment", "TrajectoryConfig", "solve_waypoints",
+]

@@ -8,4 +8,6 @@ from drake_twin.runtime.files import (
     atomic_write_yaml,
 )
 
-__all__ = ["atomic_directory", "atomic_write_bytes", "atomic_write_json", "atomic_write_text", "atomic_write_yaml"]
+from drake_twin.runtime.run_folder import RunFolder, hash_folder, stage_key
+
+__all__ = ["RunFolder", "hash_folder", "stage_key", "atomic_directory", "atomic_write_bytes", "atomic_write_json", "atomic_write_text", "atomic_write_yaml"]

@@ -1,0 +1,427 @@
+"""The two phases of :func:`drake_twin.planning.planner.plan` (see its docstring)."""
+
+from __future__ import annotations
+
+import logging
+import time
+
+import numpy as np
+
+from drake_twin.config import to_dict
+from drake_twin.errors import PlanningError
+from drake_twin.geometry import invert, pose_from_dict, pose_to_dict, transform_points
+from drake_twin.plan import Alternative, GraspTarget, GripperCommand, JointTrajectory, PlaceTarget, Plan
+from drake_twin.planning.observe import Observed, TaskObject, observe_grasp_phase, observe_place_phase
+from drake_twin.planning.trajectory import SceneChecker, Segment, backed_off, lifted, solve_waypoints
+
+log = logging.getLogger(__name__)
+
+
+def _library_match(words) -> str | None:
+    from drake_twin.objects import list_objects
+
+    names = set(list_objects())
+    for start in range(len(words)):
+        name = "_".join(words[start:])
+        if name in names:
+            return name
+    return None
+
+
+def _poses(data):
+    return np.array([pose_from_dict(d) for d in data]) if data else np.zeros((0, 4, 4))
+
+
+class _Phase:
+    def __init__(self, episode, config, run, key, *, vlm=None):
+        self.episode, self.config, self.folder, self.key, self.vlm = episode, config, run, key, vlm
+        self.timings: dict[str, float] = {}
+        from drake_twin.sim.robot import load_robot_config
+
+        self.robot_config = load_robot_config(config.robot)
+
+    def rng(self, stream: int) -> np.random.Generator:
+        return np.random.default_rng([self.config.random_seed, stream])
+
+    # -- perception -----------------------------------------------------------------------
+    def observe(self, place: bool) -> Observed:
+        from drake_twin.perception.taskspec import TaskSpec
+
+        t = time.perf_counter()
+        key = self.key + ":perception"
+        cached = self.folder.cached("perception.json", key)
+        if cached is not None and (self.folder / "perception.npz").is_file():
+            masks = np.load(self.folder / "perception.npz")
+            objects = [TaskObject(o["key"], o["role"], o["label"], masks[o["key"]], tuple(o["words"]))
+                       for o in cached["objects"]]
+            grasps = None
+            if cached["grasps"]:
+                grasps = {"X_WG": masks["grasp_X_WG"], "width": masks["grasp_width"], "score": masks["grasp_score"]}
+            obs = Observed(TaskSpec.from_dict(cached["taskspec"]), objects, cached["table_height"], grasps)
+            log.info("perception: reused from the run folder")
+        else:
+            fn = observe_place_phase if place else observe_grasp_phase
+            obs = fn(self.episode, self.config.perception, self.rng(1))
+            arrays = {o.key: o.mask for o in obs.objects}
+            if obs.grasps is not None:
+                arrays.update(grasp_X_WG=obs.grasps["X_WG"], grasp_width=obs.grasps["width"],
+                              grasp_score=obs.grasps["score"])
+            np.savez_compressed(self.folder / "perception.npz", **arrays)
+            self.folder.store("perception.json", key, {
+                "taskspec": obs.spec.to_dict(), "table_height": obs.table_height, "grasps": obs.grasps is not None,
+                "objects": [{"key": o.key, "role": o.role, "label": o.label, "words": list(o.words),
+                             "pixels": int(o.mask.sum())} for o in obs.objects]})
+        self.folder.write_json("taskspec.json", obs.spec.to_dict())
+        self.timings["perception_s"] = time.perf_counter() - t
+        return obs
+
+    # -- twins ----------------------------------------------------------------------------
+    def twins(self, obs: Observed, held: bool) -> dict[str, dict]:
+        import dataclasses
+
+        from drake_twin.twin.builder import build_twin
+        from drake_twin.twin.mesh_source import MeshSourceConfig
+
+        t = time.perf_counter()
+        key = self.key + ":twins"
+        cached = self.folder.cached("twins/twins.json", key)
+        if cached is None:
+            cached = {}
+            for i, o in enumerate(obs.objects):
+                match = _library_match(o.words)
+                container = False
+                if match is not None:
+                    from drake_twin.objects import get_object
+
+                    container = get_object(match).is_container
+                kind = self.config.mesh_source
+                if kind == "auto":
+                    kind = "library" if (match is not None and container) else "fit"
+                if kind == "library" and match is None:
+                    kind = "fit"
+                    log.warning("twin %s: label %r matches no library object; using the fitted mesh", o.key, o.label)
+                source = dataclasses.replace(self.config.twin.mesh_source, kind=kind,
+                                             library={**self.config.twin.mesh_source.library, o.label: match or ""})
+                cfg = dataclasses.replace(self.config.twin, mesh_source=source)
+                state = self.episode.robot_state if (held and o.role == "manipulated") else None
+                twin = build_twin(self.episode.view, o.mask, o.label, cfg, rng=self.rng(10 + i),
+                                  out_dir=self.folder / "twins", name=o.key, table_height=obs.table_height,
+                                  robot_state=state)
+                axis = None
+                if twin.source == "library":
+                    from drake_twin.objects import get_object
+
+                    a = get_object(twin.kind).opening_axis_O
+                    axis = None if a is None else [float(v) for v in a]
+                cached[o.key] = {"role": o.role, "label": o.label, "sdf": str(twin.sdf_path),
+                                 "mesh": str(twin.mesh_path), "X_WO": pose_to_dict(twin.X_WO),
+                                 "X_GO": None if twin.X_GO is None else pose_to_dict(twin.X_GO),
+                                 "source": twin.source, "kind": twin.kind, "mass": twin.mass,
+                                 "material": twin.material, "opening_axis_O": axis}
+                log.info("twin %s (%r): %s mesh (%s), %s, %.3f kg", o.key, o.label, twin.source, twin.kind,
+                         twin.material, twin.mass)
+            self.folder.store("twins/twins.json", key, cached)
+        else:
+            log.info("twins: reused from the run folder (%s)", ", ".join(f"{k}: {v['source']}" for k, v in cached.items()))
+        self.timings["twins_s"] = time.perf_counter() - t
+        return cached
+
+    def vertices(self, twin: dict) -> np.ndarray:
+        import trimesh
+
+        return np.asarray(trimesh.load(twin["mesh"], force="mesh").vertices)
+
+    # -- scene ----------------------------------------------------------------------------
+    def robot_base(self) -> np.ndarray:
+        """X_WB from the robot state (X_WG and q by forward kinematics); identity without one."""
+        state = self.episode.robot_state
+        if state is None or state.X_WG is None:
+            log.warning("no robot state with X_WG: robot base assumed at the world origin")
+            return np.eye(4)
+        from pydrake.multibody.plant import MultibodyPlant
+
+        from drake_twin.sim.robot import add_robot
+
+        plant = MultibodyPlant(0.0)
+        handles = add_robot(plant, self.robot_config)
+        plant.Finalize()
+        ctx = plant.CreateDefaultContext()
+        q = plant.GetPositions(ctx)
+        q[handles.arm_position_indices(plant)] = self.q_current()
+        plant.SetPositions(ctx, q)
+        X_BG = plant.CalcRelativeTransform(ctx, handles.base_frame, handles.tool_frame).GetAsMatrix4()
+        return np.asarray(state.X_WG) @ invert(X_BG)
+
+    def q_current(self) -> np.ndarray:
+        state = self.episode.robot_state
+        cfg = self.robot_config
+        if state is None:
+            return cfg.home_arm_positions
+        missing = [j for j in cfg.arm_joints if j not in state.q]
+        if missing:
+            raise PlanningError(f"robot_state q lacks arm joints {missing}; robot '{cfg.name}' has {list(cfg.arm_joints)}")
+        return np.array([state.q[j] for j in cfg.arm_joints])
+
+    def scene(self, twins: dict, obs: Observed):
+        from drake_twin.sim.scene import RobotSpec, SceneSpec, TableSpec, TwinSpec, build_scene
+
+        t = time.perf_counter()
+        specs = tuple(TwinSpec(n, tw["sdf"], pose_from_dict(tw["X_WO"]), manipulated=tw["role"] == "manipulated",
+                               fixed=self.config.weld_targets and tw["role"] != "manipulated")
+                      for n, tw in twins.items())
+        spec = SceneSpec(specs, TableSpec(height=obs.table_height), RobotSpec(self.config.robot, self.robot_base()),
+                         self.config.sim)
+        scene = build_scene(spec)
+        self.timings["scene_s"] = time.perf_counter() - t
+        return scene
+
+    def ik_config(self):
+        from drake_twin.sim.ik import IKConfig
+
+        return IKConfig(min_distance=0.0)
+
+    def trajectory(self, q_path: list[np.ndarray], dwell_after: int, checker) -> tuple[JointTrajectory, float]:
+        """Times for ``q_path`` with a gripper dwell after index ``dwell_after``; returns
+        the trajectory and the time of the gripper command."""
+        cfg = self.config.trajectory
+        v = np.where(np.isfinite(checker.v_max) & (checker.v_max > 0), checker.v_max, 1.0) * cfg.speed_fraction
+        times, t = [0.0], 0.0
+        q_out = [q_path[0]]
+        t_cmd = 0.0
+        for k in range(1, len(q_path)):
+            t += max(cfg.min_segment_time, float(np.max(np.abs(q_path[k] - q_path[k - 1]) / v)))
+            times.append(t)
+            q_out.append(q_path[k])
+            if k == dwell_after:
+                t_cmd = t
+                t += cfg.gripper_time
+                times.append(t)
+                q_out.append(q_path[k])
+        return JointTrajectory(tuple(self.robot_config.arm_joints), np.array(times), np.array(q_out)), t_cmd
+
+
+class GraspPhase(_Phase):
+    def run(self) -> Plan:
+        obs = self.observe(place=False)
+        twins = self.twins(obs, held=False)
+        manip = next(n for n, tw in twins.items() if tw["role"] == "manipulated")
+        scene = self.scene(twins, obs)
+        t = time.perf_counter()
+        cfg, tcfg = self.robot_config, self.config.trajectory
+        checker = SceneChecker(scene, penetration_tolerance=tcfg.penetration_tolerance)
+        pad = cfg.pad
+        c_T, a_T = np.asarray(pad.closing_axis_in_tool, float), np.asarray(pad.approach_axis_in_tool, float)
+        M_T = np.column_stack([c_T, a_T, np.cross(c_T, a_T)])
+        M_P = np.column_stack([[0.0, 1, 0], [0.0, 0, 1], [1.0, 0, 0]])  # perception G: +y closing, +z approach
+        R_PT = M_P @ M_T.T
+        flip = np.diag([-1.0, -1.0, 1.0])  # the same parallel-jaw grasp turned by pi about the approach axis
+        X_WO_manip = pose_from_dict(twins[manip]["X_WO"])
+        q0 = self.q_current()
+        steps = tcfg.cartesian_steps
+        feasible, rejected = [], {}
+        grasps = obs.grasps
+        for i in range(min(self.config.max_grasps, len(grasps["X_WG"]))):
+            for variant in (np.eye(3), flip):
+                X_WT = grasps["X_WG"][i].copy()
+                X_WT[:3, :3] = X_WT[:3, :3] @ R_PT @ variant
+                approach = [backed_off(X_WT, tcfg.approach_distance * (1 - k / steps), a_T) for k in range(steps + 1)]
+                lift = [lifted(X_WT, tcfg.lift * k / steps) for k in range(1, steps + 1)]
+                qs = solve_waypoints(scene, approach + lift, q0, ik_config=self.ik_config(), rng=self.rng(100 + i))
+                if qs is None:
+                    rejected[f"{i}"] = "IK"
+                    continue
+                width = float(grasps["width"][i])
+                X_GO = invert(X_WT) @ X_WO_manip
+                segments = [Segment(np.vstack([q0, qs[0]]), label="to pre-grasp"),
+                            Segment(qs[:steps + 1], ignore=frozenset({manip}), label="approach"),
+                            Segment(qs[steps:], held=(manip, X_GO), gripper_width=max(width - 0.002, 0.0),
+                                    ignore=frozenset({manip}), label="lift")]
+                why = next((w for w in (checker.check_segment(s, tcfg.joint_step) for s in segments) if w), None)
+                if why:
+                    rejected[f"{i}"] = why
+                    continue
+                feasible.append((i, X_WT, width, X_GO, [q0, *qs]))
+                break
+            if len(feasible) > self.config.top_k:
+                break
+        self.timings["grasp_search_s"] = time.perf_counter() - t
+        self.folder.write_json("candidates.json", {"phase": "grasp", "tried": min(self.config.max_grasps, len(grasps["X_WG"])),
+                                                "feasible": [f[0] for f in feasible], "rejected": rejected})
+        if not feasible:
+            raise PlanningError(f"no feasible grasp among the top {self.config.max_grasps} of {len(grasps['X_WG'])}: "
+                                f"{dict(list(rejected.items())[:5])}")
+        i, X_WT, width, X_GO, q_path = feasible[0]
+        traj, t_close = self.trajectory(q_path, steps + 1, checker)
+        log.info("grasp: #%d of the ranked grasps (score %.3f, width %.1f mm), %d collision checks",
+                 i, grasps["score"][i], width * 1000, checker.checks)
+        score = lambda k: float(np.clip(grasps["score"][k], 0.0, 1.0))  # noqa: E731 - sampler score, not calibrated
+        return Plan(phase="grasp", robot=cfg.name, trajectory=traj,
+                    gripper=(GripperCommand(0.0, "open", cfg.max_gripper_width), GripperCommand(t_close, "close", width)),
+                    grasp=GraspTarget(manip, X_WT, width, X_GO), success_probability=None,
+                    alternatives=tuple(Alternative(f[1], score(f[0])) for f in feasible[1:]),
+                    metadata={"grasp_rank": int(i), "grasp_score": float(grasps["score"][i]),
+                              "twins": {n: tw["source"] for n, tw in twins.items()},
+                              "timings": {k: round(v, 3) for k, v in self.timings.items()}})
+
+
+class PlacePhase(_Phase):
+    def run(self) -> Plan:
+        from drake_twin.planning.candidates import check_reachability, sample_place_candidates
+        from drake_twin.planning.judges import TwinGeometry, make_judge
+        from drake_twin.planning.regions import TargetGeometry, interaction_region
+        from drake_twin.planning.taskmap import success_condition
+
+        obs = self.observe(place=True)
+        twins = self.twins(obs, held=True)
+        manip = next(n for n, tw in twins.items() if tw["role"] == "manipulated")
+        targets = [n for n, tw in twins.items() if tw["role"] == "target"]
+        if twins[manip]["X_GO"] is None:
+            raise PlanningError(f"the held object's twin {manip!r} has no X_GO: is it in the gripper?")
+        X_GO = pose_from_dict(twins[manip]["X_GO"])
+        geometry = {n: TwinGeometry(self.vertices(tw), None if tw["opening_axis_O"] is None else np.asarray(tw["opening_axis_O"]))
+                    for n, tw in twins.items()}
+        spec = obs.spec
+        condition = success_condition(spec.relation, spec.orientation, manip, targets)
+        judge = make_judge(self.config.judge, condition, geometry, manip, instruction=spec.instruction, vlm=self.vlm)
+        region_targets = []
+        for n in targets:
+            X = pose_from_dict(twins[n]["X_WO"])
+            axis = geometry[n].opening_axis_O
+            region_targets.append(TargetGeometry(transform_points(X, geometry[n].points_O),
+                                                 None if axis is None else X[:3, :3] @ axis, n))
+        region = interaction_region(spec.relation, region_targets)
+        scene = self.scene(twins, obs)
+        cands = self.candidates(scene, region, geometry[manip].points_O, X_GO, judge)
+        return self.choose(scene, cands, twins, manip, X_GO, condition)
+
+    def candidates(self, scene, region, points_O, X_GO, judge) -> dict:
+        from drake_twin.planning.candidates import check_reachability, sample_place_candidates
+        from drake_twin.planning.ranker import SuccessRanker
+        from drake_twin.sim.ik import solve_ik
+        from drake_twin.sim.rollout import Candidate, evaluate_candidate
+
+        key = self.key + ":candidates"
+        cached = self.folder.cached("candidates.json", key)
+        if cached is not None:
+            log.info("candidates: %d reused from the run folder (no rollouts)", len(cached["candidates"]))
+            return cached
+        t = time.perf_counter()
+        c = sample_place_candidates(region, points_O, X_GO, self.config.candidates, self.rng(2))
+        plant, ctx = scene.plant, scene.plant_context
+        arm = scene.robot.arm_position_indices(plant)
+        q0 = self.q_current()
+        ik_rng = self.rng(3)
+
+        def reach(X_WG):
+            seed = plant.GetPositions(ctx).copy()
+            seed[arm] = q0
+            r = solve_ik(plant, ctx, scene.robot.tool_frame, X_WG, arm, config=self.ik_config(), q_seed=seed, rng=ik_rng)
+            return r.success, r.q_arm
+
+        check_reachability(c, reach)
+        self.timings["ik_s"] = time.perf_counter() - t
+        t = time.perf_counter()
+        rng = self.rng(4)
+        rows = []
+        for i in range(len(c)):
+            row = {"index": i, "X_WO": pose_to_dict(c.X_WO[i]), "X_WG": pose_to_dict(c.X_WG[i]),
+                   "rotation": c.rotation[i], "reachable": bool(c.reachable[i]), "label": None}
+            if c.reachable[i]:
+                row["q_arm"] = c.q_arm[i].tolist()
+                res = evaluate_candidate(scene, Candidate(c.X_WO[i], c.q_arm[i]), index=i,
+                                         perturbations=self.config.perturbations, rng=rng, judge=judge)
+                o = res.outcomes[0]
+                row.update(label=float(res.label), successes=[float(s) for s in res.successes],
+                           X_WO_final=pose_to_dict(o.X_WO[scene.manipulated]), settle_time=o.settle_time,
+                           started_in_penetration=o.started_in_penetration, fallen=list(o.fallen))
+            rows.append(row)
+        self.timings["rollouts_s"] = time.perf_counter() - t
+        sim = [r for r in rows if r["label"] is not None]
+        log.info("candidates: %d sampled, %d reachable, %d successful rollouts (%d rollouts in %.1f s)",
+                 len(rows), len(sim), sum(r["label"] > 0 for r in sim), scene.rollouts, self.timings["rollouts_s"])
+        if sim:
+            t = time.perf_counter()
+            ranker = SuccessRanker(self.config.ranker).fit(_poses([r["X_WO"] for r in sim]), [r["label"] for r in sim])
+            probs = ranker.predict_proba(_poses([r["X_WO"] for r in sim]))
+            for r, p in zip(sim, probs):
+                r["probability"] = float(p)
+            self.timings["ranker_s"] = time.perf_counter() - t
+        data = {"phase": "place", "candidates": rows, "timings": {k: round(v, 3) for k, v in self.timings.items()}}
+        self.folder.store("candidates.json", key, data)
+        return data
+
+    def choose(self, scene, cands: dict, twins: dict, manip: str, X_GO, condition) -> Plan:
+        cfg, tcfg = self.robot_config, self.config.trajectory
+        rows = [r for r in cands["candidates"] if r["label"] is not None]
+        if not rows:
+            raise PlanningError(f"none of the {len(cands['candidates'])} placement candidates is reachable by the arm")
+        good = [r for r in rows if r["label"] > 0]
+        if not good:
+            raise PlanningError(f"no placement candidate succeeded in simulation ({len(rows)} reachable ones rolled out, "
+                                f"condition {condition})")
+        good.sort(key=lambda r: (-r.get("probability", r["label"]), -r["label"], r["index"]))
+        t = time.perf_counter()
+        checker = SceneChecker(scene, penetration_tolerance=tcfg.penetration_tolerance)
+        q0 = self.q_current()
+        steps = tcfg.cartesian_steps
+        a_T = np.asarray(cfg.pad.approach_axis_in_tool, float)
+        chosen, rejected = None, {}
+        for r in good:
+            checker.set_state(q0, self._width(), (manip, X_GO))  # rollouts leave the context anywhere
+            X_WG, X_WO = pose_from_dict(r["X_WG"]), pose_from_dict(r["X_WO"])
+            qs = self._descent_retreat(scene, X_WG, np.asarray(r["q_arm"]), a_T, r["index"])
+            if qs is None:
+                rejected[r["index"]] = "IK"
+                continue
+            checker.set_twin_pose(manip, X_WO)
+            held = (manip, X_GO)
+            segments = [Segment(np.vstack([q0, qs[0]]), held=held, gripper_width=self._width(), label="to pre-place"),
+                        Segment(qs[:steps + 1], held=held, gripper_width=self._width(), label="descent"),
+                        Segment(qs[steps:], ignore=frozenset({manip}), label="retreat")]
+            why = next((w for w in (checker.check_segment(s, tcfg.joint_step) for s in segments) if w), None)
+            if why:
+                rejected[r["index"]] = why
+                continue
+            chosen = (r, X_WG, X_WO, [q0, *qs])
+            break
+        self.timings["trajectory_s"] = time.perf_counter() - t
+        if chosen is None:
+            raise PlanningError(f"no collision-free trajectory for any of the {len(good)} successful candidates: "
+                                f"{dict(list(rejected.items())[:5])}")
+        r, X_WG, X_WO, q_path = chosen
+        traj, t_open = self.trajectory(q_path, steps + 1, checker)
+        log.info("place: candidate #%d (%s, label %.2f, P %.3f); %d rejected for the trajectory",
+                 r["index"], r["rotation"], r["label"], r.get("probability", float("nan")), len(rejected))
+        alts = [a for a in good if a is not r][: self.config.top_k]
+        return Plan(phase="place", robot=cfg.name, trajectory=traj,
+                    gripper=(GripperCommand(t_open, "open", cfg.max_gripper_width),),
+                    place=PlaceTarget(manip, X_WO, X_WG),
+                    success_probability=float(np.clip(r.get("probability", r["label"]), 0.0, 1.0)),
+                    alternatives=tuple(Alternative(pose_from_dict(a["X_WO"]), float(np.clip(a.get("probability", a["label"]), 0, 1)))
+                                       for a in alts),
+                    metadata={"candidate": int(r["index"]), "label": r["label"], "condition": condition,
+                              "twins": {n: tw["source"] for n, tw in twins.items()},
+                              "rollouts": sum(1 for x in cands["candidates"] if x["label"] is not None),
+                              "timings": {**cands.get("timings", {}), **{k: round(v, 3) for k, v in self.timings.items()}}})
+
+    def _descent_retreat(self, scene, X_WG, q_place, a_T, index: int) -> np.ndarray | None:
+        """Pre-place → place → retreat configurations ``(2 steps + 1, n)``. Solved outwards
+        from the release configuration (each IK seeded by its neighbour), so the arm
+        stays on the release's IK branch; the approach is halved when the full height is
+        out of reach."""
+        tcfg = self.config.trajectory
+        steps = tcfg.cartesian_steps
+        for height in (tcfg.approach_distance, tcfg.approach_distance / 2):
+            up = [lifted(X_WG, height * k / steps) for k in range(1, steps + 1)]
+            back = [backed_off(X_WG, tcfg.retreat * k / steps, a_T) for k in range(1, steps + 1)]
+            rng = self.rng(200 + index)
+            q_up = solve_waypoints(scene, up, q_place, ik_config=self.ik_config(), rng=rng)
+            q_back = solve_waypoints(scene, back, q_place, ik_config=self.ik_config(), rng=rng)
+            log.debug("candidate %d: approach %.3f m: up %s, back %s", index, height, q_up is not None, q_back is not None)
+            if q_up is not None and q_back is not None:
+                return np.vstack([q_up[::-1], q_place[None], q_back])
+        return None
+
+    def _width(self) -> float:
+        state = self.episode.robot_state
+        return float(state.gripper_width) if state and state.gripper_width is not None else self.robot_config.min_gripper_width

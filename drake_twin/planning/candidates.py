@@ -1,0 +1,107 @@
+"""Placement candidates: release poses of the held object and the tool poses that
+put it there.
+
+Rotations ``R_WO``: a share ``canonical_fraction`` drawn from the canonical
+face-down set (:func:`~drake_twin.planning.rotations.canonical_rotations`, the
+attitudes a dropped object ends in), the rest uniform on SO(3). Translations from
+the interaction region's prior (:func:`~drake_twin.planning.regions.sample_translations`):
+each sample is where the rotated object's horizontal bounding-box centre and its
+lowest point go, ``clearance`` above the region's release height. The tool pose is
+``X_WG = X_WO @ inv(X_GO)`` with ``X_GO`` the held object's estimated pose in the
+gripper. :func:`check_reachability` marks the ones the arm reaches (IK).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from drake_twin.errors import ConfigError, DrakeTwinError
+from drake_twin.geometry import invert, make_transform
+from drake_twin.planning.regions import InteractionRegion, sample_translations
+from drake_twin.planning.rotations import canonical_rotations, uniform_rotations
+
+__all__ = ["CandidateConfig", "PlaceCandidates", "sample_place_candidates", "check_reachability"]
+
+ReachFn = Callable[[np.ndarray], "tuple[bool, np.ndarray | None]"]
+
+
+@dataclass(frozen=True)
+class CandidateConfig:
+    """``num_candidates`` release poses; ``canonical_fraction`` of them canonical
+    (``yaw_steps`` yaws per face); ``clearance`` m between the object's lowest point
+    and the region's release height (the drop)."""
+
+    num_candidates: int = 128
+    canonical_fraction: float = 0.5
+    yaw_steps: int = 8
+    clearance: float = 0.01
+
+    def __post_init__(self):
+        if self.num_candidates < 1:
+            raise ValueError(f"num_candidates must be >= 1, got {self.num_candidates}")
+        if not 0.0 <= self.canonical_fraction <= 1.0:
+            raise ValueError(f"canonical_fraction must be in [0, 1], got {self.canonical_fraction}")
+        if self.yaw_steps < 1 or self.clearance < 0:
+            raise ValueError("yaw_steps must be >= 1 and clearance >= 0 metres")
+
+
+@dataclass
+class PlaceCandidates:
+    """``X_WO (N, 4, 4)`` release poses, ``X_WG (N, 4, 4)`` tool poses, ``rotation``
+    (N,) where each rotation came from (a canonical face or 'uniform'), ``reachable``
+    (N,) bool and ``q_arm (N, n)`` the IK solution (NaN where unreachable)."""
+
+    X_WO: np.ndarray
+    X_WG: np.ndarray
+    rotation: tuple[str, ...]
+    reachable: np.ndarray | None = None
+    q_arm: np.ndarray | None = None
+
+    def __len__(self) -> int:
+        return len(self.X_WO)
+
+
+def sample_place_candidates(region: InteractionRegion, points_O: np.ndarray, X_GO: np.ndarray,
+                            config: CandidateConfig, rng: np.random.Generator) -> PlaceCandidates:
+    """Candidates for releasing the object with vertices ``points_O (M, 3)`` (its frame
+    O, metres) held at ``X_GO (4, 4)`` into ``region``."""
+    if not isinstance(rng, np.random.Generator):
+        raise DrakeTwinError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
+    points_O = np.asarray(points_O, dtype=float).reshape(-1, 3)
+    X_GO = np.asarray(X_GO, dtype=float)
+    if len(points_O) < 4 or X_GO.shape != (4, 4) or not np.all(np.isfinite(X_GO)):
+        raise ConfigError("sample_place_candidates needs >= 4 object points and a finite 4x4 X_GO")
+    n = config.num_candidates
+    n_canonical = int(round(n * config.canonical_fraction))
+    canonical = canonical_rotations(config.yaw_steps)
+    pick = rng.choice(len(canonical), n_canonical, replace=n_canonical > len(canonical))
+    R = np.concatenate([canonical.R_WO[pick], uniform_rotations(n - n_canonical, rng)]) if n > n_canonical \
+        else canonical.R_WO[pick]
+    labels = tuple(canonical.labels[i] for i in pick) + ("uniform",) * (n - n_canonical)
+    p_target = sample_translations(region, n, rng, object_half_height=0.0, clearance=config.clearance)
+    X_GO_inv = invert(X_GO)
+    X_WO = np.empty((n, 4, 4))
+    X_WG = np.empty((n, 4, 4))
+    for i in range(n):
+        q = points_O @ R[i].T  # rotated vertices about O
+        centre_xy = 0.5 * (q[:, :2].min(axis=0) + q[:, :2].max(axis=0))
+        p_WO = p_target[i] - np.r_[centre_xy, q[:, 2].min()]
+        X_WO[i] = make_transform(R[i], p_WO)
+        X_WG[i] = X_WO[i] @ X_GO_inv
+    return PlaceCandidates(X_WO, X_WG, labels)
+
+
+def check_reachability(candidates: PlaceCandidates, reach_fn: ReachFn) -> PlaceCandidates:
+    """Fill ``reachable`` and ``q_arm`` with ``reach_fn(X_WG) -> (ok, q_arm)``."""
+    oks, qs = [], []
+    for X in candidates.X_WG:
+        ok, q = reach_fn(X)
+        oks.append(bool(ok))
+        qs.append(None if q is None else np.asarray(q, dtype=float))
+    width = max((len(q) for q in qs if q is not None), default=0)
+    candidates.reachable = np.array(oks, dtype=bool)
+    candidates.q_arm = np.array([q if (q is not None and ok) else np.full(width, np.nan) for q, ok in zip(qs, oks)])
+    return candidates

@@ -1,0 +1,129 @@
+"""``plan(episode, config)``: one phase of the paper's two-phase loop, as a Plan.
+
+Grasp phase (the gripper holds nothing): perceive → twins of the task objects →
+planning scene → the ranked, instance-filtered grasps in order: IK of pre-grasp and
+grasp, a collision-checked trajectory (:mod:`.trajectory`); the first feasible one
+is the plan, the next feasible ones its alternatives.
+
+Place phase (the gripper holds the manipulated object): targets + held object →
+twins (the held one with its estimated ``X_GO``) → interaction region → candidates
+(:mod:`.candidates`) → IK → contact rollouts of each release in the planning scene
+(K perturbations each; K = 1 is the paper) → judge labels (:mod:`.judges`) → GP
+ranker over SE(3) → the most probable candidate whose trajectory is collision-free.
+
+Mesh sources (``mesh_source: auto``, the default): an object whose label names an
+object-library *container* (basket, box, can, cup) gets the library mesh, aligned
+to the view (the role the paper's Hunyuan3D plays) and collides through the
+library's hollow pieces, so "in" is possible in simulation; every other object gets
+the fitted primitive (true scale and pose from the cloud, no alignment: fast). The
+log and ``twins/twins.json`` say which source each twin used.
+
+Everything goes to the run folder (:mod:`drake_twin.runtime.run_folder`); twins and
+rollouts are cached there by the hash of the inputs and the config.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import pathlib
+import time
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+
+from drake_twin.config import to_dict
+from drake_twin.episode import Episode, load_episode
+from drake_twin.errors import ConfigError, PlanningError
+from drake_twin.geometry import invert, pose_from_dict, pose_to_dict
+from drake_twin.perception.pipeline import PerceptionConfig
+from drake_twin.plan import Plan, save_plan
+from drake_twin.planning.candidates import CandidateConfig
+from drake_twin.planning.judges import JudgeConfig
+from drake_twin.planning.ranker import RankerConfig
+from drake_twin.planning.trajectory import TrajectoryConfig
+from drake_twin.runtime.run_folder import RunFolder, hash_folder, stage_key
+from drake_twin.sim.rollout import PerturbationConfig
+from drake_twin.sim.scene import SimSettings
+from drake_twin.twin.builder import TwinConfig
+
+__all__ = ["PlanConfig", "plan", "decide_phase"]
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class PlanConfig:
+    """The planning config (YAML via :func:`drake_twin.config.load_config`).
+
+    ``held_width``: m; a gripper opening below it means the robot holds the object
+    (``phase: auto``). ``max_grasps``: grasps tried in rank order. ``top_k``:
+    alternatives kept in the plan. ``weld_targets``: targets are welded in rollouts
+    (light thin-walled containers need 1 ms steps to settle as free bodies)."""
+
+    random_seed: int = 0
+    phase: Literal["auto", "grasp", "place"] = "auto"
+    robot: str = "kinova_gen3_lite"
+    held_width: float = 0.08
+    mesh_source: Literal["auto", "fit", "library"] = "auto"
+    perception: PerceptionConfig = field(default_factory=PerceptionConfig)
+    twin: TwinConfig = field(default_factory=TwinConfig)
+    candidates: CandidateConfig = field(default_factory=CandidateConfig)
+    perturbations: PerturbationConfig = field(default_factory=lambda: PerturbationConfig(count=1))
+    sim: SimSettings = field(default_factory=SimSettings)
+    weld_targets: bool = True
+    judge: JudgeConfig = field(default_factory=JudgeConfig)
+    ranker: RankerConfig = field(default_factory=RankerConfig)
+    trajectory: TrajectoryConfig = field(default_factory=TrajectoryConfig)
+    max_grasps: int = 40
+    top_k: int = 5
+
+    def __post_init__(self):
+        if self.max_grasps < 1 or self.top_k < 0:
+            raise ValueError("max_grasps must be >= 1 and top_k >= 0")
+
+
+def decide_phase(episode: Episode, config: PlanConfig, phase: str | None = None) -> str:
+    """``grasp`` when the gripper holds nothing (no robot state, or open wider than
+    ``held_width``), ``place`` otherwise; an explicit ``phase`` wins."""
+    phase = phase or config.phase
+    if phase not in ("auto", "grasp", "place"):
+        raise ConfigError(f"unknown phase {phase!r}. Valid choices: 'auto', 'grasp', 'place'")
+    if phase != "auto":
+        return phase
+    state = episode.robot_state
+    if state is None or state.gripper_width is None:
+        return "grasp"
+    return "place" if state.gripper_width < config.held_width else "grasp"
+
+
+def plan(episode: Episode | str | pathlib.Path, config: PlanConfig | None = None, *, out_dir: str | pathlib.Path,
+         seed: int | None = None, phase: str | None = None, vlm=None) -> Plan:
+    """Plan one phase for ``episode`` and write the run folder ``out_dir``.
+    ``seed`` overrides ``config.random_seed``. Raises PlanningError when nothing is feasible."""
+    from drake_twin.planning import _phases
+
+    config = config or PlanConfig()
+    if seed is not None:
+        config = dataclasses.replace(config, random_seed=int(seed))
+    if not isinstance(episode, Episode):
+        episode = load_episode(episode)
+    run = RunFolder(out_dir)
+    with run.logging_to():
+        start = time.perf_counter()
+        chosen = decide_phase(episode, config, phase)
+        inputs = {"episode": str(episode.path) if episode.path else None,
+                  "files": hash_folder(episode.path) if episode.path else {}, "seed": config.random_seed,
+                  "phase": chosen}
+        config_dict = to_dict(config)
+        run.write_yaml("config.yaml", config_dict)
+        run.write_json("inputs.json", inputs)
+        key = stage_key(inputs, config_dict)
+        log.info("plan: %s phase for %s (seed %d, key %s)", chosen, inputs["episode"], config.random_seed, key[:12])
+        runner = _phases.GraspPhase if chosen == "grasp" else _phases.PlacePhase
+        result = runner(episode, config, run, key, vlm=vlm).run()
+        result.metadata.setdefault("timings", {})["total_s"] = round(time.perf_counter() - start, 3)
+        save_plan(result, run / "plan.json")
+        log.info("plan: %s plan written to %s in %.1f s", chosen, run / "plan.json", time.perf_counter() - start)
+    return result
