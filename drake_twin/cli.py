@@ -63,6 +63,41 @@ def _cmd_perceive(args) -> int:
     return 0
 
 
+def _cmd_plan(args) -> int:
+    from drake_twin.config import load_config
+    from drake_twin.episode import load_episode
+    from drake_twin.planning.planner import PlanConfig, plan
+
+    config = load_config(PlanConfig, args.config)
+    result = plan(load_episode(args.episode), config, out_dir=args.out, seed=args.seed, phase=args.phase)
+    p = result.success_probability
+    print(f"{result.phase} plan: {args.out / 'plan.json'} ({result.trajectory.duration:.1f} s"
+          + ("" if p is None else f", predicted success {p:.2f}") + ")")
+    return 0
+
+
+def _cmd_review(args) -> int:
+    import time
+
+    from pydrake.geometry import Meshcat
+
+    from drake_twin.viz import review
+
+    meshcat = Meshcat(args.port) if args.port is not None else Meshcat()
+    scene = review(args.run, meshcat=meshcat, html=args.html)
+    if args.html is not None:
+        print(f"review page written to {args.html}")
+    if args.no_wait or (args.html is not None and not args.wait):
+        return 0
+    print(f"Meshcat review of {args.run}: {meshcat.web_url()}  (Ctrl-C to stop)", flush=True)
+    try:
+        while scene is not None:
+            time.sleep(1.0)
+    except KeyboardInterrupt:
+        pass
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="drake-twin", description=__doc__.splitlines()[0])
     parser.add_argument("-v", "--verbose", action="store_true", help="log debug messages")
@@ -73,6 +108,9 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--out", type=pathlib.Path, default=pathlib.Path("runs/demo"), help="run folder")
     demo.add_argument("--scenario", default="cube_in_box", help="built-in scenario name or YAML path")
     demo.add_argument("--seed", type=int, default=0)
+    demo.add_argument("--config", type=pathlib.Path, default=None,
+                      help="planning config YAML (default: the planner's, with 48 placement candidates)")
+    demo.add_argument("--observe-only", action="store_true", help="only render the Episode and the scene HTML")
     demo.set_defaults(func=_cmd_demo)
 
     parse = sub.add_parser("parse", help="parse an instruction sentence into a TaskSpec (offline rules)")
@@ -99,6 +137,22 @@ def build_parser() -> argparse.ArgumentParser:
     perceive.add_argument("--config", type=pathlib.Path, default=None, help="PerceptionConfig YAML")
     perceive.add_argument("--seed", type=int, default=0)
     perceive.set_defaults(func=_cmd_perceive)
+
+    rev = sub.add_parser("review", help="show a run folder in Meshcat (cloud, twins, candidates, plan animation)")
+    rev.add_argument("run", type=pathlib.Path, help="run folder written by the planner")
+    rev.add_argument("--html", type=pathlib.Path, default=None, help="also write a self-contained static HTML page")
+    rev.add_argument("--port", type=int, default=None, help="Meshcat port (default: first free from 7000)")
+    rev.add_argument("--no-wait", action="store_true", help="exit at once instead of serving Meshcat until Ctrl-C")
+    rev.add_argument("--wait", action="store_true", help="with --html: serve Meshcat until Ctrl-C as well")
+    rev.set_defaults(func=_cmd_review)
+
+    pl = sub.add_parser("plan", help="plan the next phase (grasp or place) for an Episode; writes a run folder")
+    pl.add_argument("episode", type=pathlib.Path, help="Episode folder")
+    pl.add_argument("--out", type=pathlib.Path, required=True, help="run folder (resumed when it exists)")
+    pl.add_argument("--config", type=pathlib.Path, default=None, help="planning config YAML (drake_twin.planning.PlanConfig)")
+    pl.add_argument("--phase", choices=("auto", "grasp", "place"), default=None, help="default: the config's (auto)")
+    pl.add_argument("--seed", type=int, default=None, help="overrides the config's random_seed")
+    pl.set_defaults(func=_cmd_plan)
 
     world = sub.add_parser("world", help="the simulated reality: render Episodes, execute plans")
     wsub = world.add_subparsers(dest="world_command", metavar="WORLD_COMMAND")
