@@ -225,7 +225,7 @@ def test_touching_cylinders_are_split_by_their_footprint():
               ("cylinder", ((0.0, 0.04), 0.04, 0.0, 0.08), (40, 40, 200))]  # touching at one line
     view, label = _render(_oblique_camera(distance=0.7), shapes, size=(200, 150), f=200.0, noise=0.0005, rng=rng)
     base = "min_cluster_voxels: 10\nclosing_px: 0\ngrabcut_iterations: 0\n"
-    assert len(segment_scene(view, load_config(SegmenterConfig, base), rng=rng).segments) == 1
+    assert len(segment_scene(view, load_config(SegmenterConfig, base + "split_min_dynamic: 0"), rng=rng).segments) == 1
     result = segment_scene(view, load_config(SegmenterConfig, base + "split_min_dynamic: 0.015"), rng=rng)
     assert len(result.segments) == 2
     for k in (1, 2):
@@ -233,6 +233,18 @@ def test_touching_cylinders_are_split_by_their_footprint():
         iou = max((s.mask & truth).sum() / (s.mask | truth).sum() for s in result.segments)
         # the watershed line sits within a few mm of the contact; bottom rims are cut by min_height
         assert iou > 0.8, iou
+
+
+def test_touching_pieces_of_one_colour_are_not_split():
+    rng = np.random.default_rng(11)
+    grey = (200, 200, 200)  # one white object, shaded differently on its two lobes: chroma alike
+    shapes = [("cylinder", ((0.0, -0.04), 0.04, 0.0, 0.08), grey), ("cylinder", ((0.0, 0.04), 0.04, 0.0, 0.08), grey)]
+    view, label = _render(_oblique_camera(distance=0.7), shapes, size=(200, 150), f=200.0, noise=0.0005, rng=rng)
+    view.color[label == 2] = (150, 150, 150)
+    base = "min_cluster_voxels: 10\nclosing_px: 0\ngrabcut_iterations: 0\nsplit_min_dynamic: 0.015\n"
+    # the footprint alone cuts the waist (the two-colour test above); equal chroma keeps one object
+    assert len(segment_scene(view, load_config(SegmenterConfig, base), rng=rng).segments) == 1
+    assert len(segment_scene(view, load_config(SegmenterConfig, base + "split_min_colour_delta: 0"), rng=rng).segments) == 2
 
 
 # ---------------------------------------------------------------- depth-to-colour registration
@@ -277,6 +289,8 @@ def test_bad_inputs_raise_clear_errors():
         load_config(SegmenterConfig, "min_hieght: 0.01")
     with pytest.raises(ConfigError, match="min_height <= core_height"):
         load_config(SegmenterConfig, "min_height: 0.05\ncore_height: 0.02")
+    with pytest.raises(ConfigError, match="split_min_colour_delta must be >= 0"):
+        load_config(SegmenterConfig, "split_min_colour_delta: -1")
     with pytest.raises(ConfigError, match="align_max_shift_px must be >= 0"):
         load_config(SegmenterConfig, "align_max_shift_px: -1")
     with pytest.raises(ConfigError, match="flat_dark_value <= 255"):
@@ -313,9 +327,9 @@ def test_real_m2t2_scene_01_iou():
     assert np.degrees(np.arccos(result.table.normal_W[2])) < 1.0
     assert abs(result.table.offset) < 0.01
     ious = match_masks_iou(capture.instance_masks, [s.mask for s in result.segments])
-    # measured 0.796 over 8 objects (benchmarks/results/segmentation.md); 0.05 margin
+    # measured 0.811 over 8 objects (benchmarks/results/segmentation.md); 0.05 margin
     # for GrabCut / RANSAC differences across OpenCV and BLAS builds
-    assert np.mean(list(ious.values())) > 0.745, ious
+    assert np.mean(list(ious.values())) > 0.76, ious
     # the black cable (59 % valid depth, flat) comes from the dark-flat-object step:
     # measured 0.499, 0.1 margin
     assert ious["obj_6"] > 0.4, ious

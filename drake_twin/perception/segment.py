@@ -17,11 +17,14 @@ Steps of :func:`segment_scene`:
    ``support_gap`` of the table are table objects (held objects and arm links float
    and are dropped). Each becomes a :class:`Segment`: its points' pixels form the
    mask, closed morphologically with a ``closing_px`` kernel, then (``grabcut_iterations``
-   > 0) snapped to colour edges by GrabCut: on the M2T2 captures depth and colour
-   are misregistered by several pixels, and this lifted the mean IoU by ~0.03.
-5. (``split_min_dynamic`` > 0, off by default) clusters whose top-down footprint has
-   bulges joined by narrow necks (objects touching side by side) are cut by a
-   watershed of the footprint's distance transform.
+   > 0) snapped to colour edges by GrabCut. Before that (``align_max_shift_px`` > 0)
+   all masks move by the capture's depth-to-colour shift, estimated from the colour
+   edges (:func:`.refine.estimate_image_shift`): the M2T2 captures are misregistered
+   by 4-17 px, differently per capture.
+5. (``split_min_dynamic`` > 0) clusters whose top-down footprint has bulges joined
+   by narrow necks (objects touching side by side) are cut by a watershed of the
+   footprint's distance transform (:mod:`.split`); pieces whose mean chroma differ by
+   less than ``split_min_colour_delta`` stay one object (the world's open box).
 6. (``flat_dark_value`` > 0) dark objects lying flat with little valid depth
    (cables) are found by colour: dark pixels in the table's image region whose
    depth is missing or off the table surface, away from the other segments.
@@ -40,6 +43,7 @@ from drake_twin.episode import CameraView
 from drake_twin.perception.cloud import Cloud, PerceptionError, pixels_to_mask, voxel_downsample, world_cloud
 from drake_twin.perception.descriptors import ObjectDescriptors, describe_object, table_frame
 from drake_twin.perception.refine import estimate_image_shift, flat_dark_masks, grabcut_refine, shift_mask
+from drake_twin.perception.split import split_touching
 
 __all__ = ["SegmenterConfig", "TablePlane", "Segment", "SceneSegmentation", "fit_table_plane",
            "cluster_points", "segment_scene"]
@@ -68,7 +72,8 @@ class SegmenterConfig:
     min_cluster_voxels: int = 60
     support_gap: float | None = 0.03  # None: keep clusters that float (e.g. a camera straight above)
     split_cell: float = 0.004  # top-down occupancy grid of a cluster, for splitting touching objects
-    split_min_dynamic: float = 0.0  # > 0: split where a footprint peak has this much inscribed radius above its saddle (0.024 m: M2T2 +0.02, but it cuts the open box of cube_in_box)
+    split_min_dynamic: float = 0.024  # > 0: split where a footprint peak has this much inscribed radius above its saddle
+    split_min_colour_delta: float = 5.0  # > 0: keep pieces whose mean chroma (CIELAB a, b; 0-255 scale) are closer than this together
     flat_dark_value: int = 50  # 0: off; else dark (HSV value below this) flat objects with little depth, e.g. cables
     flat_table_band: float = 0.004  # valid depth this close to the table is table, not a flat object
     flat_min_area: float = 5e-4  # fraction of the image a flat object must cover
@@ -88,6 +93,8 @@ class SegmenterConfig:
         if not (0 <= self.flat_dark_value <= 255 and self.split_min_dynamic >= 0 and self.split_cell > 0):
             raise ValueError(f"need 0 <= flat_dark_value <= 255, split_min_dynamic >= 0, split_cell > 0; got "
                              f"{self.flat_dark_value}, {self.split_min_dynamic}, {self.split_cell}")
+        if self.split_min_colour_delta < 0:
+            raise ValueError(f"split_min_colour_delta must be >= 0 (0: shape alone), got {self.split_min_colour_delta}")
         if self.align_max_shift_px < 0:
             raise ValueError(f"align_max_shift_px must be >= 0 (0: off), got {self.align_max_shift_px}")
         if self.plane_iterations < 1 or self.plane_sample_points < 3 or self.min_cluster_voxels < 1 or self.closing_px < 0:
@@ -226,41 +233,6 @@ def _cluster_with_attachment(p_W: np.ndarray, height: np.ndarray, config: Segmen
     return labels
 
 
-def _split_touching(p_W: np.ndarray, labels: np.ndarray, R_WT: np.ndarray, config: SegmenterConfig) -> np.ndarray:
-    """Split clusters whose top-down footprint has several bulges joined by narrow
-    necks (objects side by side that touch): watershed of the footprint's distance
-    transform from its maxima of at least ``split_min_dynamic`` dynamic."""
-    import cv2
-    from scipy.ndimage import binary_fill_holes
-    from skimage.morphology import h_maxima
-    from skimage.measure import label as cc_label
-    from skimage.segmentation import watershed
-
-    out = labels.copy()
-    next_label = labels.max(initial=-1) + 1
-    cell = config.split_cell
-    for k in range(labels.max(initial=-1) + 1):
-        members = np.flatnonzero(labels == k)
-        if len(members) < 50:
-            continue
-        xy = p_W[members] @ R_WT[:, :2]
-        ij = np.floor((xy - xy.min(axis=0)) / cell).astype(np.int64) + 2
-        occ = np.zeros(tuple(ij.max(axis=0) + 3), np.uint8)
-        occ[ij[:, 0], ij[:, 1]] = 1
-        occ = cv2.morphologyEx(occ, cv2.MORPH_CLOSE, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5)))
-        occ = binary_fill_holes(occ).astype(np.uint8)
-        dt = cv2.distanceTransform(occ, cv2.DIST_L2, 5) * cell
-        peaks = cc_label(h_maxima(dt, config.split_min_dynamic) > 0)
-        if peaks.max() < 2:
-            continue
-        basins = watershed(-dt, peaks, mask=occ > 0)
-        piece = basins[ij[:, 0], ij[:, 1]]
-        for b in range(2, peaks.max() + 1):
-            out[members[piece == b]] = next_label
-            next_label += 1
-    return out
-
-
 def segment_scene(view: CameraView, config: SegmenterConfig | None = None, *, rng: np.random.Generator,
                   robot_mask_fn: RobotMaskFn | None = None, up_W: np.ndarray | None = (0.0, 0.0, 1.0)) -> SceneSegmentation:
     """Segment the objects resting on the table in ``view`` (see the module docstring).
@@ -291,9 +263,24 @@ def segment_scene(view: CameraView, config: SegmenterConfig | None = None, *, rn
         keep[np.flatnonzero(keep)[is_robot]] = False
     above, above_height = cloud.select(keep), height[keep]
     labels = _cluster_with_attachment(above.p_W, above_height, config)
-    if config.split_min_dynamic > 0:
-        labels = _split_touching(above.p_W, labels, table_frame(table.normal_W), config)
+    import cv2
+
     shape = (view.intrinsics.height, view.intrinsics.width)
+    close = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (max(config.closing_px, 1),) * 2)
+    dv, du = 0, 0
+    if config.align_max_shift_px > 0 and labels.max(initial=-1) >= 0:
+        outlines = np.zeros(shape, dtype=np.int32)
+        for k in range(labels.max() + 1):
+            m = pixels_to_mask(above.pixels[labels == k], shape).astype(np.uint8)
+            outlines[cv2.morphologyEx(m, cv2.MORPH_CLOSE, close) > 0] = k + 1
+        dv, du = estimate_image_shift(view.color, outlines, config.align_max_shift_px)
+    if config.split_min_dynamic > 0:
+        v = np.clip(above.pixels[:, 0] + dv, 0, shape[0] - 1)
+        u = np.clip(above.pixels[:, 1] + du, 0, shape[1] - 1)
+        lab = cv2.cvtColor(np.ascontiguousarray(view.color[:, :, :3]), cv2.COLOR_RGB2LAB)[v, u].astype(float)
+        labels = split_touching(above.p_W, labels, table_frame(table.normal_W), cell=config.split_cell,
+                                min_dynamic=config.split_min_dynamic, lab=lab,
+                                min_colour_delta=config.split_min_colour_delta)
     segments: list[Segment] = []
     order = np.argsort(labels, kind="stable")
     bounds = np.searchsorted(labels[order], np.arange(labels.max(initial=-1) + 2))
@@ -303,18 +290,7 @@ def segment_scene(view: CameraView, config: SegmenterConfig | None = None, *, rn
                 and np.count_nonzero(above_height[members] < config.support_gap) < _MIN_SUPPORT_POINTS):
             continue  # floats above the table: held object or robot link
         segments.append(Segment(id=len(segments), mask=np.zeros(0, bool), cloud=above.select(members)))
-    import cv2
-
-    raw = [pixels_to_mask(s.cloud.pixels, shape) for s in segments]
-    close = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (max(config.closing_px, 1),) * 2)
-    if config.align_max_shift_px > 0 and raw:
-        outlines = np.zeros(shape, dtype=np.int32)
-        for i, m in enumerate(raw):
-            outlines[cv2.morphologyEx(m.astype(np.uint8), cv2.MORPH_CLOSE, close) > 0] = i + 1
-        dv, du = estimate_image_shift(view.color, outlines, config.align_max_shift_px)
-        raw = [shift_mask(m, dv, du) for m in raw]
-    else:
-        dv, du = 0, 0
+    raw = [shift_mask(pixels_to_mask(s.cloud.pixels, shape), dv, du) for s in segments]
     claimed = np.zeros(shape, dtype=np.int32)
     for i, m in enumerate(raw):
         claimed[m] = i + 1
