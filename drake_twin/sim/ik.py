@@ -22,7 +22,8 @@ __all__ = ["IKConfig", "IKResult", "solve_ik"]
 
 @dataclass(frozen=True)
 class IKConfig:
-    """Tolerances in metres / radians. ``min_distance``: the smallest allowed
+    """Tolerances in metres / radians: the tool frame ends within ``position_tolerance``
+    (Euclidean) and ``orientation_tolerance`` (angle) of the target. ``min_distance``: the smallest allowed
     distance between collision geometries (0 disables the collision constraint);
     ``influence_distance`` must exceed it."""
 
@@ -30,7 +31,7 @@ class IKConfig:
     orientation_tolerance: float = 0.01
     min_distance: float = 0.005
     influence_distance: float = 0.05
-    restarts: int = 4
+    restarts: int = 8  # 20/20 random reachable Gen3 Lite targets needed up to 8 tries (tests/test_ik.py)
 
     def __post_init__(self):
         if self.position_tolerance <= 0 or self.orientation_tolerance <= 0:
@@ -80,13 +81,19 @@ def solve_ik(
         ik = InverseKinematics(plant, plant_context, with_joint_limits=True)
         q_var = ik.q()
         prog = ik.get_mutable_prog()
+        # a box of half-width tol / sqrt(3) bounds the Euclidean error by tol; the costs
+        # pull the solution to the centre instead of leaving it on the boundary
+        half = config.position_tolerance / np.sqrt(3.0)
         ik.AddPositionConstraint(
             tool_frame, X_GT_rt.translation(), plant.world_frame(),
-            X_target.translation() - config.position_tolerance, X_target.translation() + config.position_tolerance,
+            X_target.translation() - half, X_target.translation() + half,
         )
         ik.AddOrientationConstraint(
             tool_frame, X_GT_rt.rotation(), plant.world_frame(), X_target.rotation(), config.orientation_tolerance
         )
+        ik.AddPositionCost(tool_frame, X_GT_rt.translation(), plant.world_frame(), X_target.translation(),
+                           np.eye(3) * 1e3)
+        ik.AddOrientationCost(tool_frame, X_GT_rt.rotation(), plant.world_frame(), X_target.rotation(), 1.0)
         if config.min_distance > 0:
             ik.AddMinimumDistanceLowerBoundConstraint(config.min_distance, config.influence_distance)
         fixed = np.setdiff1d(np.arange(plant.num_positions()), arm)
