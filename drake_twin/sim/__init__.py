@@ -1,6 +1,7 @@
 """drake_twin.sim (see docs/architecture.md): planning plants built from twin SDFs
 + the robot, IK, contact rollouts and the outcome camera. Decides nothing."""
 
+from drake_twin.sim.camera import OutcomeCamera, OutcomeCameraConfig, outcome_camera_pose
 from drake_twin.sim.ik import IKConfig, IKResult, solve_ik
 from drake_twin.sim.robot import (
     PadGeometry,
@@ -33,6 +34,9 @@ __all__ = [
     "gripper_positions",
     "gripper_width",
     "load_robot_config",
+    "OutcomeCamera",
+    "OutcomeCameraConfig",
+    "outcome_camera_pose",
     "IKConfig",
     "IKResult",
     "solve_ik",
