@@ -52,7 +52,7 @@ def make_run(folder: pathlib.Path, episode: pathlib.Path | None) -> pathlib.Path
     }})
     rows = []
     for i, (p, label, outcome) in enumerate(CANDIDATES):
-        row = {"index": i, "X_WO": pose_to_dict(PLACE_X_WO @ make_transform(None, [0.03 * i, 0.0, 0.04])),
+        row = {"index": i, "X_WO": pose_to_dict(PLACE_X_WO @ make_transform(None, [0.0, -0.08 - 0.07 * i, 0.05])),
                "X_WG": pose_to_dict(np.eye(4)), "rotation": "uniform", "reachable": label is not None, "label": label}
         if outcome:
             row["X_WO_final"] = pose_to_dict(make_transform(None, [0.5 + 0.03 * i, 0.1, 0.0225]))

@@ -45,7 +45,7 @@ __all__ = ["TwinView", "CandidateView", "ReviewScene", "probability_color", "lab
 SCENE_PREFIX = "/scene"
 CLOUD_PATH = "/observed/cloud"
 CANDIDATES_PATH = "/candidates"
-_GHOST_ALPHA = 0.35  # candidate copies are see-through so overlapping ones stay readable
+_GHOST_ALPHA = 0.5  # candidate copies are see-through so overlapping ones stay readable
 _UNKNOWN_RGB = (0.55, 0.55, 0.55)  # no GP probability (unreachable: never simulated)
 
 
