@@ -144,3 +144,21 @@ def test_gripper_exclusion_from_the_robot_pad_geometry():
     finger = X_WP[:3, 3] + X_WP[:3, 1] * (0.025 + pad.thickness / 2)
     # the pads' centre (where the held object is) is kept, the middle of a finger pad is robot
     assert is_robot(np.array([X_WP[:3, 3], finger])).tolist() == [False, True]
+
+
+def test_cli_on_a_perceive_folder(scene, tmp_path, capsys):
+    """The folder 'drake-twin perceive' writes feeds 'drake-twin twin --perception'."""
+    from drake_twin.perception.pipeline import perceive, write_perception
+
+    episode = load_episode(scene["episode"])
+    episode.instruction = "put the yellow cube in the blue cup"
+    write_perception(perceive(episode, rng=np.random.default_rng(0)), tmp_path / "perception")
+    rc = main(["twin", str(scene["episode"]), "--perception", str(tmp_path / "perception"), "--out", str(tmp_path / "twins")])
+    assert rc == 0
+    rows = [json.loads(line) for line in capsys.readouterr().out.strip().splitlines() if line.startswith("{")]
+    truth = {"cube": "yellow_cube", "cup": "blue_cup"}  # perceive names masks by the TaskSpec nouns
+    assert sorted(r["name"] for r in rows) == ["cube", "cup"]
+    for row in rows:
+        assert np.linalg.norm(np.array(row["xyz"][:2]) - scene["poses"][truth[row["name"]]][:2, 3]) < POSITION_TOL
+    summary = json.loads((tmp_path / "twins" / "cube.twin.json").read_text())
+    assert summary["label"] == "yellow cube"  # the ref's words from summary.json, not the bare noun
