@@ -14,7 +14,7 @@ them), the table is a compliant hydroelastic box (a rigid one chattered),
 ``contact_model = "hydroelastic_with_fallback"``, ``time_step = 5 ms`` and a SAP
 relaxation time of 50 ms (measurements in :class:`SimSettings`). Point contact
 between two convex meshes yields one contact point per pair, so a box resting on a box keeps
-rocking instead of settling (``benchmarks/rollouts.py --point-contact`` shows it);
+rocking instead of settling (``benchmarks/rollouts.py``: still moving after 1.5 s at 1 and 5 ms);
 20 ms steps let objects fall through the table.
 
 Only twins are simulated here, never the world's true objects; this module does
