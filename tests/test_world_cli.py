@@ -38,7 +38,7 @@ def test_render_then_execute_grasp(tmp_path, capsys):
 
 
 def test_demo_writes_episode_and_html(tmp_path, capsys):
-    code = main(["demo", "--out", str(tmp_path / "demo")])
+    code = main(["demo", "--out", str(tmp_path / "demo"), "--observe-only"])
     assert code == 0, capsys.readouterr().err
     episode = load_episode(tmp_path / "demo" / "episode")
     # The scene is visible: most pixels have depth (table fills the lower image).

@@ -328,8 +328,14 @@ class PlacePhase(_Phase):
                    "rotation": c.rotation[i], "reachable": bool(c.reachable[i]), "label": None}
             if c.reachable[i]:
                 row["q_arm"] = c.q_arm[i].tolist()
-                res = evaluate_candidate(scene, Candidate(c.X_WO[i], c.q_arm[i]), index=i,
-                                         perturbations=self.config.perturbations, rng=rng, judge=judge)
+                try:
+                    res = evaluate_candidate(scene, Candidate(c.X_WO[i], c.q_arm[i]), index=i,
+                                             perturbations=self.config.perturbations, rng=rng, judge=judge)
+                except RuntimeError as exc:  # a diverging contact solve (NaN poses): a failed candidate
+                    log.warning("candidate %d: rollout diverged (%s); labelled a failure", i, str(exc)[:80])
+                    row.update(label=0.0, successes=[0.0], diverged=True)
+                    rows.append(row)
+                    continue
                 o = res.outcomes[0]
                 row.update(label=float(res.label), successes=[float(s) for s in res.successes],
                            X_WO_final=pose_to_dict(o.X_WO[scene.manipulated]), settle_time=o.settle_time,

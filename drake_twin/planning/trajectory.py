@@ -106,6 +106,7 @@ class SceneChecker:
         s = self.scene
         plant, ctx, cfg = s.plant, s.plant_context, s.robot_config
         q = plant.GetPositions(ctx).copy()
+        q[~np.isfinite(q)] = 0.0  # a diverged rollout leaves NaN twin poses; every free twin is reset below
         q[self.arm] = q_arm
         q[self.fingers] = gripper_positions(cfg, cfg.max_gripper_width if gripper_width is None else gripper_width)
         plant.SetPositions(ctx, q)
