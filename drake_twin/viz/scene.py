@@ -280,13 +280,27 @@ def set_robot(scene: ReviewScene, q_arm: np.ndarray, gripper_width: float | None
     plant.SetPositions(ctx, q)
 
 
+def _light_shape(shape):
+    """A mesh's convex hull as a TriangleSurfaceMesh (every Meshcat copy of a Mesh resends
+    the whole file: 48 candidates of a real twin made a 45 MB page); primitives as they are."""
+    from pydrake.geometry import Mesh, SurfaceTriangle, TriangleSurfaceMesh
+
+    if not isinstance(shape, Mesh) or not shape.source().is_path():
+        return shape
+    import trimesh
+
+    hull = trimesh.load(str(shape.source().path()), force="mesh").convex_hull
+    vertices = np.asarray(hull.vertices, dtype=float) * np.asarray(shape.scale3())
+    return TriangleSurfaceMesh([SurfaceTriangle(*map(int, f)) for f in hull.faces], vertices)
+
+
 def _show_candidates(scene: ReviewScene, scene_graph, candidates: Sequence[CandidateView]) -> None:
     from pydrake.geometry import Rgba, Sphere
     from pydrake.math import RigidTransform
 
     inspector = scene_graph.model_inspector()
     body = scene.twin_bodies[scene.manipulated]
-    geometries = [(inspector.GetShape(g), inspector.GetPoseInFrame(g))
+    geometries = [(_light_shape(inspector.GetShape(g)), inspector.GetPoseInFrame(g))
                   for g in scene.plant.GetVisualGeometriesForBody(body)
                   if inspector.GetIllustrationProperties(g) is not None]
     meshcat = scene.meshcat
