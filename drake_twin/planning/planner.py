@@ -99,9 +99,11 @@ def decide_phase(episode: Episode, config: PlanConfig, phase: str | None = None)
 
 
 def plan(episode: Episode | str | pathlib.Path, config: PlanConfig | None = None, *, out_dir: str | pathlib.Path,
-         seed: int | None = None, phase: str | None = None, vlm=None) -> Plan:
+         seed: int | None = None, phase: str | None = None, vlm=None, review_html: bool = True) -> Plan:
     """Plan one phase for ``episode`` and write the run folder ``out_dir``.
-    ``seed`` overrides ``config.random_seed``. Raises PlanningError when nothing is feasible."""
+    ``seed`` overrides ``config.random_seed``; ``review_html`` also writes ``review.html``
+    (Meshcat, :func:`drake_twin.viz.write_review_html`, ~1-2 s). Raises PlanningError
+    when nothing is feasible."""
     from drake_twin.planning import _phases
 
     config = config or PlanConfig()
@@ -126,4 +128,16 @@ def plan(episode: Episode | str | pathlib.Path, config: PlanConfig | None = None
         result.metadata.setdefault("timings", {})["total_s"] = round(time.perf_counter() - start, 3)
         save_plan(result, run / "plan.json")
         log.info("plan: %s plan written to %s in %.1f s", chosen, run / "plan.json", time.perf_counter() - start)
+        if review_html:
+            _write_review(run)
     return result
+
+
+def _write_review(run: RunFolder) -> None:
+    """``review.html`` in the run folder; viz is optional, so a failure only warns."""
+    try:
+        from drake_twin.viz import write_review_html
+
+        write_review_html(run.path)
+    except Exception as exc:  # noqa: BLE001 - the plan is written; the page is a convenience
+        log.warning("plan: review.html not written (%s: %s)", type(exc).__name__, exc)
