@@ -44,3 +44,28 @@ __all__ = [
     "review",
     "write_review_html",
 ]
+
+# plotting glue for the analysis notebooks (numpy at import; matplotlib inside the drawing functions)
+from drake_twin.viz.plots import (
+    CalibrationBins,
+    HypothesisGallery,
+    MarkdownTable,
+    PlotError,
+    calibration_bins,
+    hypothesis_gallery,
+    markdown_tables,
+    mask_overlay,
+    mesh_points_W,
+    project_to_image,
+    read_markdown_tables,
+    show_gallery,
+    show_mesh,
+    table_column,
+    twin_points_W,
+)
+
+__all__ += [
+    "CalibrationBins", "HypothesisGallery", "MarkdownTable", "PlotError", "calibration_bins", "hypothesis_gallery",
+    "markdown_tables", "mask_overlay", "mesh_points_W", "project_to_image", "read_markdown_tables", "show_gallery",
+    "show_mesh", "table_column", "twin_points_W",
+]
