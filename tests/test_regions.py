@@ -199,3 +199,18 @@ def test_bridge_between_diagonal_supports_points_along_the_diagonal():
     np.testing.assert_allclose(region.centroid, [0, 0, 0.1], atol=1e-3)
     np.testing.assert_allclose(np.abs(region.R_WRegion[:, 0]), np.abs(d), atol=1e-9)
     np.testing.assert_allclose(region.extent[:2], [0.1, 0.05], atol=1e-3)
+
+
+@pytest.mark.parametrize("relation, open_top", [("on", False), ("in", True)])
+def test_region_frame_and_samples_survive_round_off_and_point_order(relation, open_top):
+    # A rectangle's four edges give the same minimum-area rectangle; the chosen frame
+    # must not depend on which hull vertex comes first, or a 1e-15 m change in the
+    # twin's pose redraws every candidate translation (seen in repeated plan() runs).
+    p = box_points([0.4, 0.1, 0.04], [0.15, 0.12, 0.08], yaw=0.3, open_top=open_top)
+    rng = np.random.default_rng(0)
+    q = p[rng.permutation(len(p))] + rng.normal(0.0, 1e-15, p.shape)
+    a, b = interaction_region(relation, [p]), interaction_region(relation, [q])
+    np.testing.assert_allclose(a.R_WRegion, b.R_WRegion, atol=1e-9)
+    np.testing.assert_allclose(sample_translations(a, 40, np.random.default_rng(1)),
+                               sample_translations(b, 40, np.random.default_rng(1)), atol=1e-9)
+    assert a.R_WRegion[0, 0] > 0.7  # x axis the nearest of the four to world +x (yaw 0.3 rad)

@@ -151,7 +151,15 @@ def _top_footprint(target: TargetGeometry, tol: float, margin: float):
         area = float(np.prod(hi - lo))
         if best is None or area < best[0] - 1e-15:
             best = (area, rot, lo, hi)
-    _, rot, lo, hi = best
+    _, rot, _, _ = best
+    # The rectangle's four edge directions give the same rectangle; which one qhull's
+    # vertex order yields first is at the mercy of round-off. Take the one whose x axis
+    # is closest to world +x so the region frame (and the samples drawn in it) repeat.
+    quarter = np.array([[0.0, -1.0], [1.0, 0.0]])
+    turns = [rot @ np.linalg.matrix_power(quarter, k) for k in range(4)]
+    rot = max(turns, key=lambda r: round(float((B[:, :2] @ r)[0, 0]), 9))
+    r = vertices @ rot
+    lo, hi = r.min(axis=0), r.max(axis=0)
     R = np.column_stack([B[:, :2] @ rot, target.up_axis_W])
     centre_uv = rot @ ((lo + hi) / 2)
     centroid = B @ np.r_[centre_uv, top_h]
