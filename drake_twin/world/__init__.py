@@ -13,6 +13,8 @@ from drake_twin.world.observe import RenderedView, add_color_noise, add_depth_no
 from drake_twin.world.scenario import Scenario, list_scenarios, load_scenario, sample_object_poses
 from drake_twin.world.score import score, true_bodies
 from drake_twin.world.session import WorldSession, load_session, start_session
+from drake_twin.world.trial import STAGES, TrialResult, run_trial
+from drake_twin.world.gap import TwinGap, measure_gap
 from drake_twin.world.truth import TrueObject, resolve_objects
 
 __all__ = [
@@ -23,4 +25,5 @@ __all__ = [
     "WorldSession", "start_session", "load_session",
     "ExecutionReport", "execute_plan", "settle",
     "score", "true_bodies", "solve_ik", "tool_pose",
+    "STAGES", "TrialResult", "run_trial", "TwinGap", "measure_gap",
 ]

@@ -74,36 +74,21 @@ within a few minutes on 2 cores; the cube-in-box task needs few."""
 
 
 def _demo_loop(session, out: pathlib.Path, args) -> int:
-    """Plan grasp → execute → plan place (from the held-object Episode) → execute;
-    everything crosses through Episode folders and plan.json files."""
+    """Plan grasp → execute → plan place (from the held-object Episode) → execute
+    (:func:`drake_twin.world.trial.run_trial`); everything crosses through Episode
+    folders and plan.json files."""
     import dataclasses
 
     from drake_twin.config import load_config
-    from drake_twin.planning.planner import PlanConfig, plan
+    from drake_twin.planning.planner import PlanConfig
     from drake_twin.runtime.files import atomic_write_yaml
-    from drake_twin.world.execute import execute_plan
+    from drake_twin.world.trial import run_trial
 
     config = load_config(PlanConfig, getattr(args, "config", None))
     if getattr(args, "config", None) is None:
         config = dataclasses.replace(config, candidates=dataclasses.replace(config.candidates, num_candidates=DEMO_CANDIDATES))
-    summary = {"scenario": session.scenario.name, "seed": args.seed, "phases": []}
-    episode = out / "episode"
-    for step, phase in enumerate(("grasp", "place")):
-        t = time.perf_counter()
-        result = plan(episode, config, out_dir=out / f"plan_{phase}", seed=args.seed, phase=phase)
-        planned = time.perf_counter() - t
-        next_episode = out / f"episode_{step + 1}"
-        report = execute_plan(session, result, out=next_episode)
-        session.save()
-        summary["phases"].append({"phase": phase, "plan_s": round(planned, 2), "success": report.success,
-                                  "reason": report.reason, "predicted": result.success_probability})
-        log.info("demo: %s planned in %.1f s, executed: %s (%s)", phase, planned,
-                 "success" if report.success else "FAILURE", report.reason)
-        if not report.success:
-            break
-        episode = next_episode
-    ok = len(summary["phases"]) == 2 and summary["phases"][-1]["success"]
-    summary["success"] = bool(ok)
-    atomic_write_yaml(out / "summary.yaml", summary)
-    log.info("demo: task %s; summary %s", "SUCCEEDED" if ok else "FAILED", out / "summary.yaml")
-    return 0 if ok else 1
+    trial = run_trial(session.scenario, args.seed, out, config, session=session, review_html=True)
+    atomic_write_yaml(out / "summary.yaml", trial.to_dict())
+    log.info("demo: task %s%s; summary %s", "SUCCEEDED" if trial.success else "FAILED",
+             "" if trial.success else f" at {trial.failed_stage} ({trial.reason})", out / "summary.yaml")
+    return 0 if trial.success else 1
