@@ -14,8 +14,11 @@ Layout of ``out_dir``::
 
 Stages (:data:`STAGES`, in order) and how each is decided, from the files:
 
-- ``perceived``: the grasp run folder got ``perception.json`` (objects grounded);
-- ``grasp_planned``: the grasp ``plan()`` returned a Plan;
+- ``perceived``: the instruction's objects were grounded in the grasp view (the run
+  folder got ``perception.json``, or perception failed only at grasp proposal, a
+  PlanningError);
+- ``grasp_planned``: the grasp ``plan()`` returned a Plan (grasps proposed, filtered,
+  reachable and collision-free);
 - ``grasp_executed``: the world's grasp check holds the manipulated object;
 - ``twin_ok``: the place phase built its twins and every twin is within
   ``twin_chamfer_ok`` (Chamfer, m) of its true object (:func:`~drake_twin.world.gap.measure_gap`);
@@ -36,7 +39,7 @@ import time
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
-from drake_twin.errors import DrakeTwinError
+from drake_twin.errors import DrakeTwinError, PlanningError
 
 log = logging.getLogger(__name__)
 
@@ -130,16 +133,18 @@ def run_trial(scenario, seed: int, out_dir: str | pathlib.Path, planner_config=N
     for step, phase in enumerate(("grasp", "place")):
         run_dir = out / f"plan_{phase}"
         t = time.perf_counter()
+        error = None
         try:
             result = plan(episode, config, out_dir=run_dir, seed=seed, phase=phase, review_html=review_html)
         except DrakeTwinError as exc:
-            result, reason = None, f"{phase} planning: {exc}"
+            result, error, reason = None, exc, f"{phase} planning ({type(exc).__name__}): {exc}"
         timings[f"{phase}_plan_s"] = time.perf_counter() - t
         timings.update(_plan_timings(run_dir, phase))
         gap[phase] = [g.to_dict() for g in measure_gap(run_dir, session.path / "gt" / episode.name, session.world)]
         if phase == "grasp":
-            stages["perceived"] = (run_dir / "perception.json").is_file()
-            stages["grasp_planned"] = result is not None
+            # grasp proposal runs inside perception and raises PlanningError: the objects were grounded
+            stages["perceived"] = (run_dir / "perception.json").is_file() or isinstance(error, PlanningError)
+            stages["grasp_planned"] = (result is not None) if stages["perceived"] else None
         else:
             twins_built = (run_dir / "twins" / "twins.json").is_file()
             stages["twin_ok"] = twins_built and bool(gap[phase]) and all(g["chamfer"] <= twin_chamfer_ok for g in gap[phase])
