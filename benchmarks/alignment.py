@@ -1,37 +1,37 @@
 """The paper's Table I (two-stage vs direct RANSAC + ICP alignment) WITH ground truth.
 
     .venv/bin/python benchmarks/alignment.py [--quick] [--trials N] [--seed S]
-        [--out benchmarks/results/alignment.md]
+        [--out benchmarks/results/alignment.md] [--bop FOLDER ...]
 
-For every object (the paper's mug, box, foam box, bottle, banana, cup, with the
-object library's / YCB stand-ins) and two conditions — free on the table, and held
-in the air between two finger-like boxes (the gripper: the project's robot model
-had not landed, so the fingers are boxes 20 x 12 x 50 mm closing on the object's
-narrowest horizontal side; their points are removed with ``boxes_exclude_fn`` as the
-real pipeline removes the robot's) — each trial:
+Rendered rows: for every object (the paper's mug, box, foam box, bottle, banana, cup
+and the library's / YCB stand-ins) and two conditions — free on the table, and held
+in the Kinova Gen3 Lite's gripper (the robot model rendered at an IK configuration,
+its points removed with :func:`drake_twin.twin.builder.gripper_exclude_fn` as the
+twin builder does) — each trial:
 
-1. places the TRUE object at a random pose (free: random yaw on the table; held:
-   random rotation 0.15 m above it) and renders the base camera from a random view
-   (azimuth +-60 deg, elevation 20-50 deg, distance 0.55-0.8 m) with the world
-   simulator's D405-like sensor noise; the mask is the object's visible pixels;
-2. makes the "generated" mesh: the true mesh recentred at its bounding-box centre,
-   scaled to unit largest extent, subdivided to 5 % edges, decimated to 40 % of its faces (at most 3000),
-   Laplacian-smoothed, with 0.5 % vertex noise and a +-3 % anisotropic scale (seeded
-   per trial) — a stand-in for Hunyuan3D's generation error;
+1. places the TRUE object (free: random yaw on the table; held: random rotation
+   between the pads of a tool pose whose approach axis lies within 50 deg of
+   straight down) and renders the base camera from a random view (azimuth +-60 deg,
+   elevation 20-50 deg, 0.55-0.8 m) with the world simulator's D405-like noise; the
+   mask is the object's visible pixels (the arm occludes in the held case);
+2. makes the "generated" mesh (:func:`generated_mesh`: recentred, unit extent,
+   remeshed, smoothed, noisy, +-3 % anisotropic scale) — Hunyuan3D's stand-in;
 3. aligns it with :func:`align_two_stage` and :func:`align_direct` (default AlignConfig).
 
-Success: the bbox centre within 1 cm of the truth AND the rotation error within
-15 deg modulo the object's proper symmetries (cups/cans: rotation about their axis
-does not count; boxes: the four 180-degree turns of a box; the cube: its 24
-rotations). Also reported: mean translation / rotation error of the successes,
-the method's inlier RMSE (m, the paper's RMSE), mean time per alignment.
+Real rows (``--bop``): BOP-like frame folders (:mod:`drake_twin.twin.bop`), aligned
+with the frame's own mesh (the true model: no generation error).
+
+Errors (:func:`drake_twin.twin.bop.pose_errors`) of the estimated similarity (pose AND
+scale) applied to the true model against the true pose, modulo the object's
+symmetries (:data:`SYMMETRY`). Success: MSSD < 10 % of the model's diameter (BOP).
+ADD-S and the method's inlier RMSE are reported, never criteria.
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
-import itertools
+import os
 import pathlib
 import sys
 import tempfile
@@ -41,57 +41,32 @@ import zlib
 import numpy as np
 import trimesh
 
-from drake_twin.geometry import make_transform, rotation_angle, rotation_from_axis_angle, rotation_from_quaternion
-from drake_twin.twin.align import AlignConfig, Observation, align_direct, align_two_stage, boxes_exclude_fn
+from drake_twin.geometry import make_transform, rotation_from_axis_angle, rotation_from_quaternion
+from drake_twin.twin.align import AlignConfig, Observation, align_direct, align_two_stage
+from drake_twin.twin.bop import load_bop_frame, model_points, pose_errors, symmetry_transforms
 
-# (row name, library object, symmetry, paper two-stage %, paper direct %)
+# Symmetry of each object about its bounding-box centre (drake_twin.twin.bop.SYMMETRY_KINDS):
+# cups / cans without a handle spin freely about O's z (a closed can also flips);
+# boxes map onto themselves by the half turns about their axes; the rest have none.
+SYMMETRY = {
+    "ycb_mug": "none", "ycb_banana": "none", "ycb_mustard_bottle": "none",
+    "ycb_cracker_box": "box", "ycb_foam_brick": "box", "ycb_sugar_box": "box", "wooden_box": "box",
+    "blue_cup": "axial", "ycb_soup_can": "axial_flip",
+}
+# (row name, library object, paper two-stage %, paper direct %)
 FREE = [
-    ("mug", "ycb_mug", "none", 90.9, 27.3),
-    ("box", "ycb_cracker_box", "box", 100.0, 100.0),
-    ("foam box", "ycb_foam_brick", "box", 40.0, 20.0),
-    ("bottle", "ycb_mustard_bottle", "none", 100.0, 62.5),
-    ("banana", "ycb_banana", "none", None, None),
-    ("cup", "blue_cup", "axial", None, None),
-    ("wooden box", "wooden_box", "box", None, None),
-    ("soup can", "ycb_soup_can", "axial_flip", None, None),
+    ("mug", "ycb_mug", 90.9, 27.3), ("box", "ycb_cracker_box", 100.0, 100.0),
+    ("foam box", "ycb_foam_brick", 40.0, 20.0), ("bottle", "ycb_mustard_bottle", 100.0, 62.5),
+    ("banana", "ycb_banana", None, None), ("cup", "blue_cup", None, None), ("wooden box", "wooden_box", None, None),
+    ("soup can", "ycb_soup_can", None, None), ("sugar box", "ycb_sugar_box", None, None),
 ]
 GRASPED = [
-    ("mug", "ycb_mug", "none", 88.9, 11.1),
-    ("banana", "ycb_banana", "none", 100.0, 100.0),
-    ("cup", "blue_cup", "axial", 66.7, 33.3),
-    ("foam box", "ycb_foam_brick", "box", None, None),
+    ("mug", "ycb_mug", 88.9, 11.1), ("banana", "ycb_banana", 100.0, 100.0), ("cup", "blue_cup", 66.7, 33.3),
+    ("foam box", "ycb_foam_brick", None, None), ("soup can", "ycb_soup_can", None, None),
 ]
 NOT_AVAILABLE = "laptop (free 90.9 / 45.5) and fish (grasped 100 / 100): no such object in the library"
-POSITION_TOL = 0.01
-ANGLE_TOL = np.radians(15.0)
-FINGER = (0.02, 0.012, 0.05)
-
-
-def symmetry_group(kind: str) -> list[np.ndarray]:
-    """Proper rotations ``R_OO'`` that map the object's shape onto itself (discrete part)."""
-    if kind in ("none", "axial"):
-        return [np.eye(3)]
-    flips = [np.eye(3)] + [rotation_from_axis_angle(a, np.pi) for a in np.eye(3)]
-    if kind in ("box", "axial_flip"):
-        return flips
-    if kind == "cube":
-        group = []
-        for perm in itertools.permutations(range(3)):
-            for signs in itertools.product((1, -1), repeat=3):
-                R = np.zeros((3, 3))
-                R[range(3), perm] = signs
-                if np.linalg.det(R) > 0:
-                    group.append(R)
-        return group
-    raise ValueError(f"unknown symmetry {kind!r}")
-
-
-def rotation_error(R_est: np.ndarray, R_true: np.ndarray, kind: str) -> float:
-    """Radians, modulo the symmetry; 'axial' kinds only compare the axis (z of O)."""
-    if kind in ("axial", "axial_flip"):
-        c = float(R_est[:, 2] @ R_true[:, 2])
-        return float(np.arccos(np.clip(abs(c) if kind == "axial_flip" else c, -1.0, 1.0)))
-    return min(rotation_angle(R_est.T @ R_true @ S) for S in symmetry_group(kind))
+MSSD_FRACTION = 0.1
+METHODS = (("two_stage", align_two_stage), ("direct", align_direct))
 
 
 def generated_mesh(mesh: trimesh.Trimesh, rng: np.random.Generator) -> tuple[trimesh.Trimesh, np.ndarray, float]:
@@ -113,20 +88,19 @@ def generated_mesh(mesh: trimesh.Trimesh, rng: np.random.Generator) -> tuple[tri
     return trimesh.Trimesh(v, np.asarray(o3.triangles), process=True), c_O, extent
 
 
-def _mesh_file(mesh: trimesh.Trimesh, folder: pathlib.Path, name: str) -> pathlib.Path:
-    path = folder / f"{name}.obj"
-    path.write_text(trimesh.exchange.obj.export_obj(mesh, include_normals=True))
-    return path
+def similarity_of_true_model(X_WG: np.ndarray, scale: float, c_O: np.ndarray, extent: float) -> np.ndarray:
+    """The estimate ``p_W = X_WG (scale p_G)`` of the generated mesh G as a similarity
+    ``(4, 4)`` acting on the TRUE model's points ``p_O = c_O + extent p_G``."""
+    A = np.eye(4)
+    A[:3, :3] = X_WG[:3, :3] * (scale / extent)
+    A[:3, 3] = X_WG[:3, 3] - A[:3, :3] @ c_O
+    return A
 
 
-def _scenario(library: str, fingers: bool, folder: pathlib.Path) -> dict:
+def _scenario(library: str, robot: bool) -> dict:
     objects = {"target": {"library": library, "pose": {"xyz": [0.35, 0.0, 0.0]}}}
-    if fingers:
-        box = _mesh_file(trimesh.creation.box(FINGER), folder, "finger")
-        for i, y in enumerate((0.3, -0.3)):
-            objects[f"finger_{i}"] = {"mesh": str(box), "rgba": [0.2, 0.2, 0.2, 1.0], "physics": {"mass": 0.05},
-                                      "pose": {"xyz": [0.35, y, 0.3]}}
-    return {"instruction": "benchmark", "robot": None, "objects": objects, "success": {"on": ["target", "table"]}}
+    return {"instruction": "benchmark", "robot": {} if robot else None, "objects": objects,
+            "success": {"on": ["target", "table"]}}
 
 
 def _view(world, rng: np.random.Generator, target: np.ndarray):
@@ -139,71 +113,166 @@ def _view(world, rng: np.random.Generator, target: np.ndarray):
     return render_camera(world, "base", rng=rng)
 
 
-def run_row(library: str, symmetry: str, grasped: bool, trials: int, seed: int, folder: pathlib.Path) -> dict:
+def held_pose(world, V_O: np.ndarray, rng: np.random.Generator, *, attempts: int = 30):
+    """Put the arm at a random reachable grasp and the object between its pads:
+    ``(X_WO, exclude_fn)``; the fingers close on the object's extent along the closing axis."""
+    from drake_twin.errors import PlanningError
+    from drake_twin.twin.builder import TwinConfig, gripper_exclude_fn
+    from drake_twin.world.kinematics import set_arm_positions, set_gripper_width, set_home, solve_ik, tool_pose
+
+    cfg = world.robot_config
+    X_TP = cfg.pad.X_TG()  # pad frame P in the tool frame: y closing, z approach
+    for _ in range(attempts):
+        down = rotation_from_axis_angle([np.cos(a := rng.uniform(0, 2 * np.pi)), np.sin(a), 0.0], rng.uniform(0, 0.87))
+        R_WP = down @ rotation_from_axis_angle([1, 0, 0], np.pi) @ rotation_from_axis_angle([0, 0, 1],
+                                                                                         rng.uniform(-np.pi, np.pi))
+        p_WP = [0.35 + rng.uniform(-0.05, 0.05), rng.uniform(-0.1, 0.1), 0.3]
+        R_PO = rotation_from_quaternion(rng.normal(size=4))
+        p_P = V_O @ R_PO.T
+        width = float(np.ptp(p_P[:, 1]))
+        if width > 0.9 * cfg.max_gripper_width:
+            continue
+        set_home(world)
+        try:
+            q = solve_ik(world, make_transform(R_WP, p_WP) @ np.linalg.inv(X_TP), rng=rng)
+        except PlanningError:
+            continue
+        set_arm_positions(world, q)
+        set_gripper_width(world, width + 0.002)
+        X_WT = tool_pose(world)
+        lo, hi = p_P.min(0), p_P.max(0)
+        # centred across and along the closing axis; the near end 30 % of a pad depth in
+        t = -np.array([(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, lo[2] + 0.3 * cfg.pad.depth])
+        X_WO = X_WT @ X_TP @ make_transform(R_PO, t)
+        return X_WO, gripper_exclude_fn(X_WT, width, TwinConfig(), pad=cfg.pad)
+    raise RuntimeError(f"no reachable grasp of a {np.ptp(V_O, axis=0)} m object in {attempts} attempts")
+
+
+def _errors(result, X_WO: np.ndarray, c_O, extent, points, sym, elapsed) -> dict:
+    e = pose_errors(similarity_of_true_model(result.X_WO, result.scale, c_O, extent), X_WO, points, sym, center_O=c_O)
+    return {"ok": e.mssd_ok(MSSD_FRACTION), "mssd": e.mssd / e.diameter, "add": e.add, "adds": e.adds,
+            "rot": e.rotation, "trans": e.translation, "rmse": result.rmse, "time": elapsed,
+            "coarse": result.timings.get("coarse", np.nan), "X_est": result.X_WO, "scale": result.scale}
+
+
+def align_both(mesh_G, obs, X_WO, c_O, extent, points, sym, *, seed: int, exclude=None) -> dict:
+    """Both methods on one observation: ``{method: row}`` (a raised error is a failed row)."""
+    out = {}
+    for method, align in METHODS:
+        start = time.perf_counter()
+        try:
+            result = align(mesh_G, obs, AlignConfig(), rng=np.random.default_rng(seed), exclude_fn=exclude)
+        except Exception as exc:  # a failure is a failed trial, recorded with its reason
+            out[method] = {"ok": False, "mssd": np.inf, "add": np.inf, "adds": np.inf, "rot": np.inf,
+                           "trans": np.inf, "rmse": np.nan, "time": time.perf_counter() - start,
+                           "coarse": np.nan, "error": str(exc)}
+            continue
+        out[method] = _errors(result, X_WO, c_O, extent, points, sym, time.perf_counter() - start)
+    return out
+
+
+def run_row(library: str, grasped: bool, trials: int, seed: int, failures: list | None = None) -> dict:
     from drake_twin.world import build_world, load_scenario
 
-    world = build_world(load_scenario(_scenario(library, grasped, folder)))
-    truth = world.objects["target"]
-    true_mesh = trimesh.load(truth.visual_mesh, force="mesh")
+    world = build_world(load_scenario(_scenario(library, grasped)))
+    true_mesh = trimesh.load(world.objects["target"].visual_mesh, force="mesh")
     V_O = np.asarray(true_mesh.vertices)
-    results = {"two_stage": [], "direct": []}
+    points = model_points(true_mesh)
+    c_O = (V_O.min(0) + V_O.max(0)) / 2
+    sym = symmetry_transforms(SYMMETRY[library], c_O)
+    results = {"two_stage": [], "direct": [], "skipped": 0}
     for trial in range(trials):
         rng = np.random.default_rng([seed, trial, zlib.crc32(library.encode()), int(grasped)])
-        poses, exclude = {}, None
+        exclude = None
         if grasped:
-            R = rotation_from_quaternion(rng.normal(size=4))
-            X_WO = make_transform(R, [0.35, 0.0, 0.15])
-            X_WO[:3, 3] -= R @ ((V_O.min(0) + V_O.max(0)) / 2)  # bbox centre at 0.15 m
-            yaw = rng.uniform(-np.pi, np.pi)
-            axis = np.array([np.cos(yaw), np.sin(yaw), 0.0])
-            p_W = V_O @ X_WO[:3, :3].T + X_WO[:3, 3]
-            centre = (p_W.min(0) + p_W.max(0)) / 2
-            half = 0.5 * np.ptp(p_W @ axis)
-            R_WF = np.column_stack([np.cross([0, 0, 1.0], axis), axis, [0, 0, 1.0]])
-            boxes = []
-            for i, side in enumerate((-1.0, 1.0)):
-                X_WF = make_transform(R_WF, centre + side * (half + FINGER[1] / 2 + 0.001) * axis)
-                poses[f"finger_{i}"] = X_WF
-                boxes.append((poses[f"finger_{i}"], FINGER))
-            exclude = boxes_exclude_fn(boxes, margin=0.004)
+            X_WO, exclude = held_pose(world, V_O, rng)
         else:
             X_WO = make_transform(rotation_from_axis_angle([0, 0, 1], rng.uniform(-np.pi, np.pi)),
                                   [0.35 + rng.uniform(-0.05, 0.05), rng.uniform(-0.05, 0.05), 0.0005])
-        poses["target"] = X_WO
-        world.set_object_poses(poses)
-        rendered = _view(world, rng, X_WO[:3, 3] + X_WO[:3, :3] @ ((V_O.min(0) + V_O.max(0)) / 2))
+        world.set_object_poses({"target": X_WO})
+        rendered = _view(world, rng, X_WO[:3, 3] + X_WO[:3, :3] @ c_O)
         mask = rendered.mask("target")
-        if np.count_nonzero(mask & np.isfinite(rendered.view.depth)) < 50:
+        if np.count_nonzero(mask & np.isfinite(rendered.view.depth)) < 200:
+            results["skipped"] += 1
             continue
-        mesh_G, c_O, extent = generated_mesh(true_mesh, rng)
-        X_WG_true = X_WO @ make_transform(None, c_O)  # generated frame: the bbox centre, O's axes
-        obs = Observation(mask, rendered.view)
-        for method, align in (("two_stage", align_two_stage), ("direct", align_direct)):
-            start = time.perf_counter()
-            try:
-                result = align(mesh_G, obs, AlignConfig(), rng=np.random.default_rng(trial), exclude_fn=exclude)
-            except Exception as exc:  # a failure is a failed trial, recorded with its reason
-                results[method].append({"ok": False, "dp": np.inf, "da": np.inf, "rmse": np.nan,
-                                        "time": time.perf_counter() - start, "error": str(exc)})
-                continue
-            dp = float(np.linalg.norm(result.X_WO[:3, 3] - X_WG_true[:3, 3]))
-            da = rotation_error(result.X_WO[:3, :3], X_WG_true[:3, :3], symmetry)
-            results[method].append({"ok": dp <= POSITION_TOL and da <= ANGLE_TOL, "dp": dp, "da": da,
-                                    "rmse": result.rmse, "scale_err": result.scale / extent - 1.0,
-                                    "time": time.perf_counter() - start})
+        mesh_G, c_G, extent = generated_mesh(true_mesh, rng)
+        rows = align_both(mesh_G, Observation(mask, rendered.view), X_WO, c_G, extent, points, sym, seed=trial,
+                          exclude=exclude)
+        for method, row in rows.items():
+            results[method].append(row)
+        if failures is not None and not rows["two_stage"]["ok"] and "X_est" in rows["two_stage"]:
+            failures.append((library, grasped, trial, rendered.view, mask, mesh_G, rows["two_stage"]))
     return results
 
 
-def _summary(rows: list[dict]) -> dict:
+def run_bop(folder: pathlib.Path) -> tuple[str, dict]:
+    """Both methods on one BOP-like frame folder (the frame's mesh, unit-scaled as the
+    generated meshes are, so scale is estimated too)."""
+    frame = load_bop_frame(folder)
+    V_O = np.asarray(frame.mesh.vertices)
+    lo, hi = V_O.min(0), V_O.max(0)
+    c_O, extent = (lo + hi) / 2, float(np.max(hi - lo))
+    mesh_G = trimesh.Trimesh((V_O - c_O) / extent, frame.mesh.faces, process=False)
+    sym = symmetry_transforms(frame.symmetry, c_O)
+    rows = align_both(mesh_G, Observation(frame.mask, frame.view), frame.X_WO, c_O, extent,
+                      model_points(frame.mesh), sym, seed=0)
+    return frame.label, {m: [r] for m, r in rows.items()} | {"skipped": 0}
+
+
+def summary(rows: list[dict]) -> dict:
     ok = [r for r in rows if r["ok"]]
     mean = lambda key, sel: float(np.mean([r[key] for r in sel])) if sel else float("nan")  # noqa: E731
-    return {"n": len(rows), "rate": 100.0 * len(ok) / max(len(rows), 1), "dp": mean("dp", ok),
-            "da": np.degrees(mean("da", ok)), "rmse": mean("rmse", [r for r in rows if np.isfinite(r["rmse"])]),
-            "time": mean("time", rows)}
+    median = lambda key: float(np.median([r[key] for r in rows])) if rows else float("nan")  # noqa: E731
+    return {"n": len(rows), "rate": 100.0 * len(ok) / max(len(rows), 1), "mssd": median("mssd"),
+            "add": median("add"), "adds": median("adds"), "rot": np.degrees(median("rot")), "trans": median("trans"),
+            "rmse": mean("rmse", [r for r in rows if np.isfinite(r["rmse"])]), "time": mean("time", rows),
+            "coarse": mean("coarse", [r for r in rows if np.isfinite(r["coarse"])])}
 
 
 def _fmt(x, spec=".1f"):
     return "–" if x is None or not np.isfinite(x) else format(x, spec)
+
+
+HEADER = ["| object | condition | trials | two-stage % | direct % | paper % | MSSD/diam median 2s / d | "
+          "ADD / ADD-S median 2s (mm) | ADD / ADD-S median d (mm) | rot err median 2s / d (deg) | "
+          "trans err median 2s / d (mm) | RMSE 2s / d (mm) | time 2s (coarse) / d (s) |",
+          "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+
+
+def table_line(name, condition, res, paper) -> str:
+    a, b = summary(res["two_stage"]), summary(res["direct"])
+    skipped = f" (+{res['skipped']} unseen)" if res.get("skipped") else ""
+    return (f"| {name} | {condition} | {a['n']}{skipped} | {_fmt(a['rate'])} | {_fmt(b['rate'])} | {paper} | "
+            f"{_fmt(a['mssd'], '.3f')} / {_fmt(b['mssd'], '.3f')} | {_fmt(a['add'] * 1e3)} / {_fmt(a['adds'] * 1e3)} | "
+            f"{_fmt(b['add'] * 1e3)} / {_fmt(b['adds'] * 1e3)} | {_fmt(a['rot'])} / {_fmt(b['rot'])} | "
+            f"{_fmt(a['trans'] * 1e3)} / {_fmt(b['trans'] * 1e3)} | {_fmt(a['rmse'] * 1e3)} / {_fmt(b['rmse'] * 1e3)} | "
+            f"{_fmt(a['time'], '.2f')} ({_fmt(a['coarse'], '.2f')}) / {_fmt(b['time'], '.2f')} |")
+
+
+def plot(rows: list[tuple], path: pathlib.Path) -> pathlib.Path:
+    """Grouped bars of MSSD success per row (two-stage, direct) with the paper's figures as markers."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(max(6.0, 0.7 * len(rows) + 2), 4.0))
+    x = np.arange(len(rows))
+    for k, (label, colour) in enumerate((("two-stage", "tab:blue"), ("direct", "tab:orange"))):
+        ax.bar(x + (k - 0.5) * 0.38, [r[2][k] for r in rows], 0.38, label=f"{label} (MSSD < 10 % diam)", color=colour)
+        paper = [(i, r[3][k]) for i, r in enumerate(rows) if r[3] is not None]
+        if paper:
+            ax.scatter([i + (k - 0.5) * 0.38 for i, _ in paper], [p for _, p in paper], marker="_", s=300,
+                       color="black", zorder=3, label="paper" if k == 0 else None)
+    ax.set_xticks(x, [f"{r[0]}\n{r[1]}" for r in rows], fontsize=7)
+    ax.set_ylabel("success %")
+    ax.set_ylim(0, 105)
+    ax.legend(fontsize=7, loc="lower left")
+    ax.set_title("Alignment (Table I) with ground truth; YCB meshes CC BY 4.0", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
 
 
 def main(argv=None) -> int:
@@ -211,45 +280,73 @@ def main(argv=None) -> int:
     parser.add_argument("--quick", action="store_true", help="1 trial per row, 4 rows (< ~2 min)")
     parser.add_argument("--trials", type=int, default=None)
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--out", type=pathlib.Path, default=None)
+    parser.add_argument("--out", type=pathlib.Path, default=None, help="Markdown table; the PNG goes beside it")
+    parser.add_argument("--bop", type=pathlib.Path, nargs="*", default=[], help="BOP-like frame folders (real data)")
+    parser.add_argument("--rendered", action=argparse.BooleanOptionalAction, default=True,
+                        help="run the rendered rows (--no-rendered: only --bop)")
+    parser.add_argument("--failures", type=pathlib.Path, default=None, help="folder for overlays of failed poses")
     args = parser.parse_args(argv)
-    trials = args.trials or (1 if args.quick else 8)
-    table = [(n, lib, sym, p2, pd, False) for n, lib, sym, p2, pd in FREE] + \
-            [(n, lib, sym, p2, pd, True) for n, lib, sym, p2, pd in GRASPED]
+    trials = args.trials or (1 if args.quick else 10)
+    table = [(n, lib, p2, pd, False) for n, lib, p2, pd in FREE] + [(n, lib, p2, pd, True) for n, lib, p2, pd in GRASPED]
     if args.quick:
         table = [table[0], table[1], table[5], table[len(FREE)]]
+    if not args.rendered:
+        table = []
     from drake_twin.objects import list_objects
 
     available = set(list_objects())
-    lines = [f"| object | condition | trials | two-stage % | direct % | paper two-stage / direct % | "
-             "two-stage err (mm / deg) | direct err (mm / deg) | RMSE two-stage / direct (mm) | time two-stage / direct (s) |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+    lines, plotted, failures = list(HEADER), [], [] if args.failures else None
     start = time.perf_counter()
-    with tempfile.TemporaryDirectory() as tmp:
-        for name, library, symmetry, paper2, paperd, grasped in table:
-            if library not in available:
-                lines.append(f"| {name} | {'grasped' if grasped else 'free'} | – | skipped: '{library}' needs ../shared/data |")
-                continue
-            res = run_row(library, symmetry, grasped, trials, args.seed, pathlib.Path(tmp))
-            a, b = _summary(res["two_stage"]), _summary(res["direct"])
-            paper = "–" if paper2 is None else f"{paper2} / {paperd}"
-            lines.append(
-                f"| {name} ({library}) | {'grasped' if grasped else 'free'} | {a['n']} | {_fmt(a['rate'])} | "
-                f"{_fmt(b['rate'])} | {paper} | {_fmt(a['dp'] * 1e3)} / {_fmt(a['da'])} | "
-                f"{_fmt(b['dp'] * 1e3)} / {_fmt(b['da'])} | {_fmt(a['rmse'] * 1e3)} / {_fmt(b['rmse'] * 1e3)} | "
-                f"{_fmt(a['time'], '.2f')} / {_fmt(b['time'], '.2f')} |")
-            print(lines[-1], flush=True)
+    for name, library, paper2, paperd, grasped in table:
+        condition = "held (Gen3 Lite)" if grasped else "free"
+        if library not in available:
+            lines.append(f"| {name} | {condition} | – | skipped: '{library}' needs ../shared/data |")
+            continue
+        res = run_row(library, grasped, trials, args.seed, failures)
+        paper = "–" if paper2 is None else f"{paper2} / {paperd}"
+        lines.append(table_line(f"{name} ({library}, {SYMMETRY[library]})", condition, res, paper))
+        plotted.append((name, condition.split()[0], (summary(res["two_stage"])["rate"], summary(res["direct"])["rate"]),
+                        None if paper2 is None else (paper2, paperd)))
+        print(lines[-1], flush=True)
+    for folder in args.bop:
+        label, res = run_bop(folder)
+        lines.append(table_line(f"{label} ({folder.name})", "BOP frame", res, "–"))
+        plotted.append((label, "BOP", (summary(res["two_stage"])["rate"], summary(res["direct"])["rate"]), None))
+        print(lines[-1], flush=True)
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     text = "\n".join([
-        f"Alignment benchmark (Table I with ground truth): {trials} trial(s) per row, seed {args.seed}, "
-        f"{time.perf_counter() - start:.0f} s. Success: bbox centre <= {POSITION_TOL * 100:.0f} cm and rotation "
-        f"<= {np.degrees(ANGLE_TOL):.0f} deg modulo symmetry; errors are means over successes; "
-        f"RMSE is the method's inlier RMSE. Not run: {NOT_AVAILABLE}.", "", *lines, ""])
+        f"Alignment benchmark (Table I with ground truth): {trials} trial(s) per rendered row, seed {args.seed}, "
+        f"{time.perf_counter() - start:.0f} s, load average {load:.1f} on {os.cpu_count()} cores at the end. "
+        f"Success: MSSD < {MSSD_FRACTION * 100:.0f} % of the diameter (symmetry-aware); medians over all trials; "
+        f"RMSE is the method's inlier RMSE (mean). Not run: {NOT_AVAILABLE}.", "", *lines, ""])
+    if args.failures and failures:
+        write_failures(failures, args.failures)
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)
         args.out.write_text(text)
+        if plotted:
+            plot(plotted, args.out.with_suffix(".png"))
     else:
         print(text)
     return 0
+
+
+def write_failures(failures: list, folder: pathlib.Path) -> None:
+    """One PNG per failed two-stage trial: the estimate's depth silhouette (red) over the observation."""
+    import cv2
+
+    from drake_twin.geometry import invert
+    from drake_twin.twin.render import MeshRenderer
+
+    folder.mkdir(parents=True, exist_ok=True)
+    for library, grasped, trial, view, mask, mesh_G, row in failures:
+        depth = MeshRenderer(mesh_G).render_depth(invert(row["X_est"]) @ view.X_WC, view.intrinsics, scale=row["scale"])
+        image = np.asarray(view.color).copy()
+        image[mask] = (0.5 * image[mask] + [0, 0, 127]).astype(np.uint8)
+        seen = np.isfinite(depth)
+        image[seen] = (0.5 * image[seen] + [127, 0, 0]).astype(np.uint8)
+        name = f"{library}_{'held' if grasped else 'free'}_{trial}_mssd{row['mssd']:.2f}.png"
+        cv2.imwrite(str(folder / name), image[..., ::-1])
 
 
 if __name__ == "__main__":

@@ -1,14 +1,21 @@
-"""benchmarks/alignment.py: its ground-truth error measure, and (slow) one quick run."""
+"""benchmarks/alignment.py and drake_twin.twin.bop: BOP metrics with symmetries, the
+BOP-like frame adapter (on a frame this test renders), and (slow) one quick run."""
 
 from __future__ import annotations
 
 import importlib.util
+import json
 import pathlib
 
 import numpy as np
 import pytest
+import trimesh
 
-from drake_twin.geometry import rotation_from_axis_angle, rotation_from_quaternion
+from drake_twin.episode import CameraInfo, CameraView
+from drake_twin.geometry import (CameraIntrinsics, invert, look_at, make_transform, rotation_from_axis_angle,
+                                 rotation_from_quaternion)
+from drake_twin.twin.bop import (BopError, load_bop_frame, model_points, pose_errors, symmetry_transforms,
+                                 write_bop_frame)
 
 _PATH = pathlib.Path(__file__).resolve().parents[1] / "benchmarks" / "alignment.py"
 _spec = importlib.util.spec_from_file_location("alignment_benchmark", _PATH)
@@ -16,26 +23,68 @@ bench = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(bench)
 
 
-def test_rotation_error_is_modulo_the_symmetry():
+def _pose(rng):
+    return make_transform(rotation_from_quaternion(rng.normal(size=4)), rng.uniform(-0.5, 0.5, 3))
+
+
+def test_symmetric_copies_have_zero_mssd_and_rotation_error():
     rng = np.random.default_rng(0)
-    R = rotation_from_quaternion(rng.normal(size=4))
-    spin = rotation_from_axis_angle([0, 0, 1], 1.0)
-    flip = rotation_from_axis_angle([1, 0, 0], np.pi)
-    # symmetric copies are exact (float error only, 1e-6 rad)
-    assert bench.rotation_error(R @ spin, R, "axial") < 1e-6
-    assert bench.rotation_error(R @ flip, R, "axial_flip") < 1e-6
-    assert bench.rotation_error(R @ flip, R, "box") < 1e-6
-    assert len(bench.symmetry_group("cube")) == 24
-    # ... and asymmetric objects count them in full: 1 rad and pi
-    assert bench.rotation_error(R @ spin, R, "none") == pytest.approx(1.0, abs=1e-9)
-    assert bench.rotation_error(R @ flip, R, "axial") == pytest.approx(np.pi, abs=1e-6)
-    small = rotation_from_axis_angle([0, 1, 0], 0.1)
-    assert bench.rotation_error(R @ small @ flip, R, "box") == pytest.approx(0.1, abs=1e-9)
+    X = _pose(rng)
+    box = trimesh.creation.box((0.2, 0.1, 0.05))
+    points = model_points(box)
+    for axis in np.eye(3):  # a half turn of a box is a symmetry: float error only (1e-9 m, 1e-6 rad)
+        e = pose_errors(X @ make_transform(rotation_from_axis_angle(axis, np.pi)), X, points,
+                        symmetry_transforms("box"))
+        assert e.mssd < 1e-9 and e.rotation < 1e-6 and e.translation < 1e-12
+    can = trimesh.creation.cylinder(0.03, 0.1)
+    spin = X @ make_transform(rotation_from_axis_angle([0, 0, 1], 1.0))
+    e = pose_errors(spin, X, model_points(can), symmetry_transforms("axial"))
+    # 1-degree discretisation: a rim point 36 mm from the axis moves <= 0.3 mm; rotation <= 0.5 deg
+    assert e.mssd < 3e-4 and e.rotation < np.radians(0.5)
+    e = pose_errors(spin, X, model_points(can), symmetry_transforms("none"))
+    assert e.rotation == pytest.approx(1.0, abs=1e-9)  # an asymmetric object counts the spin in full
+    assert e.mssd == pytest.approx(2 * np.sin(0.5) * np.hypot(0.03, 0.0), rel=0.02)  # the rim's chord, 2 % sampling
+    assert len(symmetry_transforms("cube")) == 24 and np.allclose(symmetry_transforms("cube")[0], np.eye(4))
+
+
+def test_adds_passes_a_box_turned_90_degrees_and_mssd_does_not():
+    """The issue's point: ADD-S cannot see a box turned a quarter about its long axis."""
+    box = trimesh.creation.box((0.2, 0.1, 0.08))
+    X = np.eye(4)
+    e = pose_errors(make_transform(rotation_from_axis_angle([1, 0, 0], np.pi / 2)), X, model_points(box),
+                    symmetry_transforms("box"))
+    # surfaces 1 cm apart at most: ADD-S a few mm (< 10 % of the 0.24 m diameter) ...
+    assert e.adds < 0.1 * e.diameter
+    # ... while the corners move ~7 cm (MSSD = |(0, .05, .04) - (0, -.04, .05)| = 0.0906 m, 1 % sampling)
+    assert e.mssd == pytest.approx(np.hypot(0.09, 0.01), rel=0.01) and not e.mssd_ok()
+    assert e.rotation == pytest.approx(np.pi / 2, abs=1e-9)
+
+
+def test_scale_counts_in_the_surface_distances():
+    box = trimesh.creation.box((0.2, 0.1, 0.05))
+    A = np.diag([1.1, 1.1, 1.1, 1.0])  # 10 % too large about the centre
+    e = pose_errors(A, np.eye(4), model_points(box), symmetry_transforms("none"))
+    # the farthest point (a corner, 0.1146 m from the centre) moves 10 % of that; rotation is untouched
+    assert e.mssd == pytest.approx(0.1 * np.linalg.norm([0.1, 0.05, 0.025]), rel=1e-6) and e.rotation < 1e-9
+
+
+def test_bad_metric_inputs_raise_clear_errors():
+    with pytest.raises(BopError, match="unknown symmetry 'spherical'.*axial"):
+        symmetry_transforms("spherical")
+    with pytest.raises(BopError, match=r"\(4, 4\)"):
+        pose_errors(np.eye(3), np.eye(4), np.zeros((10, 3)), symmetry_transforms("none"))
+    with pytest.raises(BopError, match="not finite"):
+        pose_errors(np.full((4, 4), np.nan), np.eye(4), np.ones((10, 3)), symmetry_transforms("none"))
+
+
+def test_estimate_of_generated_mesh_maps_back_to_the_true_pose():
+    rng = np.random.default_rng(3)
+    X_WO, c_O, extent = _pose(rng), np.array([0.01, -0.02, 0.05]), 0.18
+    A = bench.similarity_of_true_model(X_WO @ make_transform(None, c_O), extent, c_O, extent)
+    np.testing.assert_allclose(A, X_WO, atol=1e-12)  # exact algebra: float error only
 
 
 def test_generated_mesh_is_unit_scale_and_recentred():
-    import trimesh
-
     mesh = trimesh.creation.box((0.2, 0.1, 0.05))
     mesh.apply_translation((0.3, 0.0, 0.025))
     gen, c_O, extent = bench.generated_mesh(mesh.subdivide().subdivide(), np.random.default_rng(1))
@@ -45,10 +94,67 @@ def test_generated_mesh_is_unit_scale_and_recentred():
     assert abs(np.max(gen.extents) - 1.0) < 0.05 and np.abs(gen.bounds.mean(axis=0)).max() < 0.03
 
 
+@pytest.fixture
+def bop_folder(tmp_path):
+    """A rendered BOP-like frame of a 12 x 8 x 5 cm box 0.6 m from the camera."""
+    from drake_twin.twin.render import MeshRenderer
+
+    mesh = trimesh.creation.box((0.12, 0.08, 0.05)).subdivide().subdivide()
+    mesh_path = tmp_path / "box.obj"
+    mesh_path.write_text(trimesh.exchange.obj.export_obj(mesh, include_normals=True))
+    K = CameraIntrinsics(320, 240, 300.0, 300.0, 160.0, 120.0)
+    X_WO = make_transform(rotation_from_axis_angle([0.3, 0.2, 1.0], 0.7), [0.4, 0.05, 0.1])
+    X_WC = look_at([0.9, 0.3, 0.45], [0.4, 0.05, 0.1])
+    depth = MeshRenderer(mesh).render_depth(invert(X_WO) @ X_WC, K)
+    color = np.full((240, 320, 3), 90, np.uint8)
+    color[..., 0] = 200
+    view = CameraView(color, depth, CameraInfo(K, X_WC))
+    folder = write_bop_frame(tmp_path / "frame", view, np.isfinite(depth), X_WO, mesh_path, symmetry="box")
+    return folder, view, X_WO
+
+
+def test_bop_frame_round_trip(bop_folder):
+    folder, view, X_WO = bop_folder
+    frame = load_bop_frame(folder)
+    assert json.loads((folder / "gt.json").read_text())["unit"] == "mm"
+    np.testing.assert_allclose(frame.X_WO, X_WO, atol=1e-9)  # stored as float mm: exact but for float error
+    np.testing.assert_allclose(frame.view.X_WC, view.X_WC, atol=1e-12)
+    assert frame.view.intrinsics == view.intrinsics and frame.symmetry == "box" and frame.label == "box"
+    seen = np.isfinite(view.depth)
+    np.testing.assert_array_equal(frame.mask, seen)
+    # uint16 millimetres: rounding error <= 0.5 mm
+    assert np.nanmax(np.abs(frame.view.depth[seen] - view.depth[seen])) <= 0.0005 + 1e-6
+    assert np.all(np.isnan(frame.view.depth[~seen]))
+    assert tuple(frame.view.color[0, 0]) == (200, 90, 90)  # RGB order survives OpenCV's BGR
+
+
+def test_bop_frame_errors_name_the_problem(bop_folder):
+    folder = bop_folder[0]
+    gt = json.loads((folder / "gt.json").read_text())
+    (folder / "gt.json").write_text(json.dumps(gt | {"unit": "inch"}))
+    with pytest.raises(BopError, match="unit 'inch' is not one of.*mm"):
+        load_bop_frame(folder)
+    (folder / "gt.json").write_text(json.dumps(gt | {"mesh": "missing.obj"}))
+    with pytest.raises(BopError, match="missing.obj' does not exist"):
+        load_bop_frame(folder)
+    (folder / "mask.png").unlink()
+    with pytest.raises(BopError, match="mask 'mask.png' is missing"):
+        load_bop_frame(folder)
+
+
+def test_benchmark_runs_on_a_bop_frame(bop_folder):
+    """The real-data path end to end on the rendered frame (noise-free, the true mesh)."""
+    label, res = bench.run_bop(bop_folder[0])
+    row = res["two_stage"][0]
+    # noise-free depth of the true mesh: the two-stage pose is well inside BOP's 10 % (measured ~0.01)
+    assert label == "box" and row["ok"] and row["mssd"] < 0.05, row
+
+
 @pytest.mark.slow
 def test_quick_benchmark_row_succeeds(tmp_path):
-    """One free mug trial: the two-stage method meets the benchmark's own thresholds."""
+    """One free mug trial: the two-stage method meets MSSD < 10 % of the diameter."""
     out = tmp_path / "alignment.md"
     assert bench.main(["--quick", "--out", str(out)]) == 0
-    row = next(line for line in out.read_text().splitlines() if line.startswith("| mug (ycb_mug) | free"))
-    assert float(row.split("|")[4]) == 100.0  # 1 cm / 15 deg; measured 1 mm / 1.4 deg
+    row = next(line for line in out.read_text().splitlines() if line.startswith("| mug (ycb_mug, none) | free"))
+    assert float(row.split("|")[4]) == 100.0  # measured MSSD 0.03 of the diameter
+    assert out.with_suffix(".png").stat().st_size > 10_000  # the chart was drawn (a blank PNG is ~3 kB)

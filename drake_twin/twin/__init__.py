@@ -33,3 +33,12 @@ __all__ += [
     "Twin", "TwinConfig", "TwinError", "build_twin", "gripper_exclude_fn",
     "MaskedObject", "build_twins", "load_perception_masks", "read_mask",
 ]
+
+# BOP-style pose metrics (MSSD, ADD, ADD-S) and BOP-like frame folders (drake_twin.twin.bop)
+from drake_twin.twin.bop import (SYMMETRY_KINDS, BopError, BopFrame, PoseErrors, load_bop_frame, model_points,
+                                 pose_errors, symmetry_transforms, write_bop_frame)
+
+__all__ += [
+    "SYMMETRY_KINDS", "BopError", "BopFrame", "PoseErrors", "load_bop_frame", "model_points", "pose_errors",
+    "symmetry_transforms", "write_bop_frame",
+]
