@@ -270,7 +270,9 @@ def _set_relaxation_time(plant, scene_graph, tau: float) -> None:
 
 def build_scene(spec: SceneSpec) -> PlanningScene:
     """Build the planning diagram and its one context (130-270 ms; do it once)."""
-    from pydrake.geometry import LightParameter, MakeRenderEngineVtk, RenderEngineVtkParams, Role
+    from pydrake.geometry import Role
+
+    from drake_twin.sim.render import add_vtk_renderer
     from pydrake.math import RigidTransform
     from pydrake.multibody.parsing import Parser
     from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlantConfig
@@ -283,13 +285,7 @@ def build_scene(spec: SceneSpec) -> PlanningScene:
     plant, scene_graph = AddMultibodyPlant(
         MultibodyPlantConfig(time_step=s.time_step, contact_model=s.contact_model,
                              discrete_contact_approximation="sap"), builder)
-    params = RenderEngineVtkParams()
-    params.default_clear_color = [0.92, 0.92, 0.92]
-    params.lights = [
-        LightParameter(type="directional", frame="camera", intensity=0.5, direction=[0, 0, 1]),
-        LightParameter(type="directional", frame="world", intensity=0.8, direction=[-0.3, 0.2, -1.0]),
-    ]
-    scene_graph.AddRenderer(RENDERER, MakeRenderEngineVtk(params))
+    add_vtk_renderer(scene_graph, RENDERER)
 
     robot_config = robot = None
     if spec.robot is not None:

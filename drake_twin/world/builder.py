@@ -147,7 +147,7 @@ def _add_table(plant, scenario: Scenario):
 
 def build_world(scenario: Scenario, objects: dict[str, TrueObject] | None = None) -> World:
     """Build the diagram for ``scenario`` (objects resolved unless given)."""
-    from pydrake.geometry import LightParameter, MakeRenderEngineVtk, RenderEngineVtkParams
+    from drake_twin.sim.render import add_vtk_renderer
     from pydrake.math import RigidTransform
     from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlantConfig
     from pydrake.systems.framework import DiagramBuilder
@@ -158,14 +158,7 @@ def build_world(scenario: Scenario, objects: dict[str, TrueObject] | None = None
     plant, scene_graph = AddMultibodyPlant(
         MultibodyPlantConfig(time_step=scenario.sim.time_step, contact_model="hydroelastic_with_fallback",
                              discrete_contact_approximation="sap"), builder)
-    params = RenderEngineVtkParams()
-    params.default_clear_color = [0.92, 0.92, 0.92]
-    # A camera headlight plus ceiling light from above-front, so the table is not dark at 25° elevation.
-    params.lights = [
-        LightParameter(type="directional", frame="camera", intensity=0.5, direction=[0, 0, 1]),
-        LightParameter(type="directional", frame="world", intensity=0.8, direction=[-0.3, 0.2, -1.0]),
-    ]
-    scene_graph.AddRenderer(RENDERER, MakeRenderEngineVtk(params))
+    add_vtk_renderer(scene_graph, RENDERER)
 
     robot_config = robot = None
     if scenario.robot is not None:
