@@ -5,6 +5,7 @@ message on stderr and a non-zero exit code, never a traceback."""
 from __future__ import annotations
 
 import argparse
+import contextlib
 import logging
 import pathlib
 import sys
@@ -63,13 +64,84 @@ def _cmd_perceive(args) -> int:
     return 0
 
 
+PLAN_EXIT_CODES = """exit codes:
+  0    plan found: RUN_DIR/plan.json written
+  2    bad configuration or command line (ConfigError: unknown key, wrong type, bad choice)
+  3    bad input files (EpisodeError, PlanFormatError, ModelError, TwinError: missing or inconsistent)
+  4    an adapter cannot be constructed (AdapterUnavailableError: package, weights or server missing)
+  5    perception failed (InstructionParseError, GroundingError, PerceptionError: the instruction or
+       the view cannot be understood)
+  6    the VLM server failed or answered something unparseable (VLMError)
+  7    no feasible plan (PlanningError: no reachable, successful or collision-free candidate)
+  1    any other drake_twin error; 130 interrupted
+With --json, stdout holds one JSON object (also on failure): status, exit_code, phase, plan,
+run_dir, success_probability, target, timings (s) -- or error and message. Progress of the long
+stages (e.g. "candidates 40/128") and the log go to stderr."""
+
+
+def _plan_summary(result, args, wall_s: float) -> dict:
+    """The --json answer of a successful ``plan``."""
+    from drake_twin.geometry import pose_to_dict
+
+    target = None
+    if result.grasp is not None:
+        g = result.grasp
+        target = {"object": g.object, "X_WG": pose_to_dict(g.X_WG), "width": g.width}
+    elif result.place is not None:
+        target = {"object": result.place.object, "X_WO": pose_to_dict(result.place.X_WO),
+                  "X_WG": pose_to_dict(result.place.X_WG)}
+    return {"status": "ok", "exit_code": 0, "phase": result.phase, "plan": str(args.out / "plan.json"),
+            "run_dir": str(args.out), "success_probability": result.success_probability, "target": target,
+            "duration_s": float(result.trajectory.duration),
+            "timings": {**result.metadata.get("timings", {}), "wall_s": round(wall_s, 3)}}
+
+
+@contextlib.contextmanager
+def _progress_to_stderr():
+    """The planner's progress lines (``candidates 40/128``) as plain lines on stderr."""
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(logging.Formatter("%(message)s"))
+    progress = logging.getLogger("drake_twin.planning.progress")
+    progress.addHandler(handler)
+    progress.propagate = False
+    try:
+        yield
+    finally:
+        progress.removeHandler(handler)
+        progress.propagate = True
+
+
 def _cmd_plan(args) -> int:
+    import dataclasses
+    import json
+    import time
+
     from drake_twin.config import load_config
     from drake_twin.episode import load_episode
     from drake_twin.planning.planner import PlanConfig, plan
 
-    config = load_config(PlanConfig, args.config)
-    result = plan(load_episode(args.episode), config, out_dir=args.out, seed=args.seed, phase=args.phase)
+    start = time.perf_counter()
+    try:
+        config = load_config(PlanConfig, args.config)
+        episode = load_episode(args.episode)
+        if args.instruction is not None:
+            if not args.instruction.strip():
+                from drake_twin.errors import ConfigError
+
+                raise ConfigError("--instruction is empty: give a sentence, e.g. \"put the banana into the basket\"")
+            episode = dataclasses.replace(episode, instruction=args.instruction.strip())
+        with _progress_to_stderr():
+            result = plan(episode, config, out_dir=args.out, seed=args.seed, phase=args.phase)
+    except DrakeTwinError as exc:
+        if not args.json:
+            raise
+        print(f"drake-twin: error: {exc}", file=sys.stderr)
+        print(json.dumps({"status": "error", "exit_code": exc.exit_code, "error": type(exc).__name__,
+                          "message": str(exc), "run_dir": str(args.out)}))
+        return exc.exit_code
+    if args.json:
+        print(json.dumps(_plan_summary(result, args, time.perf_counter() - start)))
+        return 0
     p = result.success_probability
     print(f"{result.phase} plan: {args.out / 'plan.json'} ({result.trajectory.duration:.1f} s"
           + ("" if p is None else f", predicted success {p:.2f}") + ")")
@@ -99,7 +171,10 @@ def _cmd_review(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="drake-twin", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        prog="drake-twin",
+        description="Plan zero-shot pick-and-place from one RGB-D view and one sentence, with digital twins simulated in Drake.",
+    )
     parser.add_argument("-v", "--verbose", action="store_true", help="log debug messages")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
@@ -146,12 +221,18 @@ def build_parser() -> argparse.ArgumentParser:
     rev.add_argument("--wait", action="store_true", help="with --html: serve Meshcat until Ctrl-C as well")
     rev.set_defaults(func=_cmd_review)
 
-    pl = sub.add_parser("plan", help="plan the next phase (grasp or place) for an Episode; writes a run folder")
-    pl.add_argument("episode", type=pathlib.Path, help="Episode folder")
-    pl.add_argument("--out", type=pathlib.Path, required=True, help="run folder (resumed when it exists)")
-    pl.add_argument("--config", type=pathlib.Path, default=None, help="planning config YAML (drake_twin.planning.PlanConfig)")
-    pl.add_argument("--phase", choices=("auto", "grasp", "place"), default=None, help="default: the config's (auto)")
-    pl.add_argument("--seed", type=int, default=None, help="overrides the config's random_seed")
+    pl = sub.add_parser("plan", help="plan the next phase (grasp or place) for an Episode; writes a run folder",
+                        description="The headless planner: plan one phase for EPISODE_DIR into RUN_DIR.",
+                        epilog=PLAN_EXIT_CODES, formatter_class=argparse.RawDescriptionHelpFormatter)
+    pl.add_argument("episode", type=pathlib.Path, metavar="EPISODE_DIR", help="Episode folder")
+    pl.add_argument("--out", type=pathlib.Path, required=True, metavar="RUN_DIR", help="run folder (resumed when it exists)")
+    pl.add_argument("--instruction", default=None, help="the task sentence (default: the Episode's instruction.txt)")
+    pl.add_argument("--config", type=pathlib.Path, default=None, metavar="FILE",
+                    help="planning config YAML (drake_twin.planning.PlanConfig)")
+    pl.add_argument("--phase", choices=("auto", "grasp", "place"), default=None,
+                    help="default: the config's (auto: place when the gripper holds something)")
+    pl.add_argument("--seed", type=int, default=None, metavar="N", help="overrides the config's random_seed")
+    pl.add_argument("--json", action="store_true", help="print one machine-readable JSON object on stdout")
     pl.set_defaults(func=_cmd_plan)
 
     world = sub.add_parser("world", help="the simulated reality: render Episodes, execute plans")

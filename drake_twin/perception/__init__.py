@@ -47,6 +47,7 @@ from drake_twin.perception.segment import (
 )
 
 # grounding, grasps, grasp check, the perceive pipeline (heavy imports stay inside functions)
+from drake_twin.perception.held import HELD_RADIUS, MIN_HELD_POINTS, observe_held_object, wrist_capsule_fn
 from drake_twin.perception.grasp_check import (
     GraspCheck,
     GraspCheckConfig,
@@ -112,6 +113,11 @@ __all__ = [
     "sample_antipodal_grasps",
     "score_refs",
     "write_perception",
+    # the held object in the place phase
+    "HELD_RADIUS",
+    "MIN_HELD_POINTS",
+    "observe_held_object",
+    "wrist_capsule_fn",
     # instruction → TaskSpec
     "ORIENTATIONS",
     "QUALIFIERS",

@@ -15,6 +15,7 @@ from drake_twin.planning.observe import Observed, TaskObject, observe_grasp_phas
 from drake_twin.planning.trajectory import SceneChecker, Segment, backed_off, lifted, solve_waypoints
 
 log = logging.getLogger(__name__)
+progress_log = logging.getLogger("drake_twin.planning.progress")
 
 
 def _library_match(words) -> str | None:
@@ -42,6 +43,11 @@ class _Phase:
 
     def rng(self, stream: int) -> np.random.Generator:
         return np.random.default_rng([self.config.random_seed, stream])
+
+    def progress(self, stage: str, done: int, total: int) -> None:
+        """``stage done/total`` on ``drake_twin.planning.progress``, about every tenth."""
+        if total > 0 and (done == total or done % max(1, total // 10) == 0):
+            progress_log.info("%s %d/%d", stage, done, total)
 
     # -- perception -----------------------------------------------------------------------
     def observe(self, place: bool) -> Observed:
@@ -220,7 +226,9 @@ class GraspPhase(_Phase):
         steps = tcfg.cartesian_steps
         feasible, rejected = [], {}
         grasps = obs.grasps
-        for i in range(min(self.config.max_grasps, len(grasps["X_WG"]))):
+        tried = min(self.config.max_grasps, len(grasps["X_WG"]))
+        for i in range(tried):
+            self.progress("grasps", i + 1, tried)
             for variant in (np.eye(3), flip):
                 X_WT = grasps["X_WG"][i].copy()
                 X_WT[:3, :3] = X_WT[:3, :3] @ R_PT @ variant
@@ -307,6 +315,12 @@ class PlacePhase(_Phase):
             return cached
         t = time.perf_counter()
         c = sample_place_candidates(region, points_O, X_GO, self.config.candidates, self.rng(2))
+        camera_at = self.camera_at(region)  # None: the geometric judge needs no pictures
+        camera = None
+        if camera_at is not None:
+            from drake_twin.sim.camera import OutcomeCamera
+
+            camera = OutcomeCamera(*camera_at)
         plant, ctx = scene.plant, scene.plant_context
         arm = scene.robot.arm_position_indices(plant)
         q0 = self.q_current()
@@ -324,13 +338,15 @@ class PlacePhase(_Phase):
         rng = self.rng(4)
         rows = []
         for i in range(len(c)):
+            self.progress("candidates", i + 1, len(c))
             row = {"index": i, "X_WO": pose_to_dict(c.X_WO[i]), "X_WG": pose_to_dict(c.X_WG[i]),
                    "rotation": c.rotation[i], "reachable": bool(c.reachable[i]), "label": None}
             if c.reachable[i]:
                 row["q_arm"] = c.q_arm[i].tolist()
                 try:
                     res = evaluate_candidate(scene, Candidate(c.X_WO[i], c.q_arm[i]), index=i,
-                                             perturbations=self.config.perturbations, rng=rng, judge=judge)
+                                             perturbations=self.config.perturbations, rng=rng, judge=judge,
+                                             camera=camera)
                 except RuntimeError as exc:  # a diverging contact solve (NaN poses): a failed candidate
                     log.warning("candidate %d: rollout diverged (%s); labelled a failure", i, str(exc)[:80])
                     row.update(label=0.0, successes=[0.0], diverged=True)
@@ -340,6 +356,8 @@ class PlacePhase(_Phase):
                 row.update(label=float(res.label), successes=[float(s) for s in res.successes],
                            X_WO_final=pose_to_dict(o.X_WO[scene.manipulated]), settle_time=o.settle_time,
                            started_in_penetration=o.started_in_penetration, fallen=list(o.fallen))
+                if o.image is not None:
+                    row["outcome_image"] = self.save_outcome(i, o.image)
             rows.append(row)
         self.timings["rollouts_s"] = time.perf_counter() - t
         sim = [r for r in rows if r["label"] is not None]
@@ -353,8 +371,28 @@ class PlacePhase(_Phase):
                 r["probability"] = float(p)
             self.timings["ranker_s"] = time.perf_counter() - t
         data = {"phase": "place", "candidates": rows, "timings": {k: round(v, 3) for k, v in self.timings.items()}}
+        if hasattr(judge, "disagreements"):  # BothJudge: the rollouts the two judges saw differently
+            data["disagreements"] = judge.disagreements
+            log.info("judges: %d disagreement(s) between the geometric and the VLM judge", len(judge.disagreements))
         self.folder.store("candidates.json", key, data)
         return data
+
+    def camera_at(self, region) -> tuple | None:
+        """``(p_W_center, OutcomeCameraConfig)``: the outcome camera aimed at ``region``'s
+        centre when the judge looks at pictures (kinds ``vlm`` / ``both``), else None
+        (no rendering); the form :mod:`drake_twin.runtime.executors` takes."""
+        if not self.config.judge.needs_image:
+            return None
+        return (np.asarray(region.centroid, dtype=float).copy(), self.config.judge.camera)
+
+    def save_outcome(self, index: int, image: np.ndarray) -> str:
+        """``outcomes/<index>.png`` in the run folder; returns its relative path."""
+        from drake_twin.runtime.files import atomic_write_bytes
+        from drake_twin.vlm.protocol import encode_png
+
+        name = f"outcomes/{index}.png"
+        atomic_write_bytes(self.folder / name, encode_png(image))
+        return name
 
     def choose(self, scene, cands: dict, twins: dict, manip: str, X_GO, condition) -> Plan:
         cfg, tcfg = self.robot_config, self.config.trajectory

@@ -28,6 +28,7 @@ import numpy as np
 
 from drake_twin.errors import ConfigError, DrakeTwinError
 from drake_twin.predicates import Body, Tolerances, evaluate, validate_condition
+from drake_twin.sim.camera import OutcomeCameraConfig
 
 __all__ = ["JudgeConfig", "TwinGeometry", "GeometricJudge", "VLMJudge", "BothJudge", "make_judge"]
 
@@ -38,7 +39,9 @@ log = logging.getLogger(__name__)
 class JudgeConfig:
     """``kind``: which judge labels rollouts; ``require_rest``: an outcome still moving
     at the horizon fails (the drop has not finished). Tolerances in metres / degrees
-    (see :class:`drake_twin.predicates.Tolerances`)."""
+    (see :class:`drake_twin.predicates.Tolerances`). ``camera``: the outcome camera
+    (aimed at the interaction region's centre) that renders each rollout for the VLM
+    (kinds ``vlm`` and ``both``); the planner saves its pictures as ``outcomes/<i>.png``."""
 
     kind: Literal["geometric", "vlm", "both"] = "geometric"
     require_rest: bool = False
@@ -46,6 +49,12 @@ class JudgeConfig:
     penetration: float = 0.01
     footprint_margin: float = 0.005
     tilt_deg: float = 30.0
+    camera: OutcomeCameraConfig = field(default_factory=OutcomeCameraConfig)
+
+    @property
+    def needs_image(self) -> bool:
+        """True when the judge looks at the rendered outcome (``vlm``, ``both``)."""
+        return self.kind in ("vlm", "both")
 
     def tolerances(self) -> Tolerances:
         return Tolerances(contact=self.contact, penetration=self.penetration,

@@ -3,8 +3,9 @@
 Grasp phase: :func:`drake_twin.perception.perceive` (parse, segment, ground, grasps).
 Place phase: the held object hangs in the gripper, above the table, where the
 table-top segmenter does not look; the targets are segmented and grounded as usual
-(with the gripper masked out), and the held object's mask is the largest cluster of
-depth points within ``held_radius`` of the tool frame that are not the gripper.
+(with the gripper masked out), and the held object's mask comes from
+:func:`drake_twin.perception.held.observe_held_object` (depth points near the tool
+frame that are not the gripper): planning parses no images itself.
 """
 
 from __future__ import annotations
@@ -59,26 +60,11 @@ def observe_grasp_phase(episode, perception_config, rng) -> Observed:
     return Observed(p.spec, objects, float(-p.segmentation.table.offset), grasps)
 
 
-def _gripper_mask_fn(X_WG: np.ndarray, radius: float = 0.06, length: float = 0.25):
-    """Points of the wrist and arm behind the pads: a capsule from the tool frame back
-    along -z (G: +z approach), starting ``3 cm`` behind the pad centre."""
-    from drake_twin.geometry import invert, transform_points
-
-    def is_robot(p_W):
-        p_G = transform_points(invert(X_WG), p_W)
-        t = np.clip(p_G[:, 2], -length, -0.03)
-        d = np.linalg.norm(p_G - np.column_stack([np.zeros_like(t), np.zeros_like(t), t]), axis=1)
-        return d < radius
-
-    return is_robot
-
-
 def observe_place_phase(episode, perception_config, rng, *, held_radius: float = 0.12) -> Observed:
     from scipy.optimize import linear_sum_assignment
 
-    from drake_twin.geometry import invert, project_points, transform_points
-    from drake_twin.perception.cloud import world_cloud
     from drake_twin.perception.grounding import score_refs
+    from drake_twin.perception.held import wrist_capsule_fn
     from drake_twin.perception.parser import parse_instruction
     from drake_twin.perception.segment import segment_scene
 
@@ -87,7 +73,7 @@ def observe_place_phase(episode, perception_config, rng, *, held_radius: float =
         raise PlanningError("the place phase needs robot_state.yaml with X_WG (the held object is found near the tool)")
     spec = parse_instruction(episode.instruction)
     X_WG = np.asarray(state.X_WG, dtype=float)
-    seg = segment_scene(episode.view, perception_config.segmenter, rng=rng, robot_mask_fn=_gripper_mask_fn(X_WG))
+    seg = segment_scene(episode.view, perception_config.segmenter, rng=rng, robot_mask_fn=wrist_capsule_fn(X_WG))
     scores = score_refs(list(spec.targets), seg.segments, X_WC=episode.camera.X_WC, config=perception_config.grounding)
     if np.any(scores.max(axis=1) <= 0):
         bad = [spec.targets[i].describe() for i in np.flatnonzero(scores.max(axis=1) <= 0)]
@@ -100,26 +86,16 @@ def observe_place_phase(episode, perception_config, rng, *, held_radius: float =
         key = f"target{r}_{'_'.join(words[-1:])}"
         objects.append(TaskObject(key, "target", label, seg.segments[c].mask.astype(bool), words))
 
-    # the held object: depth points near the tool frame, off the gripper, largest cluster
+    # the held object (image work: drake_twin.perception.held)
+    from drake_twin.perception.cloud import PerceptionError
+    from drake_twin.perception.held import observe_held_object
     from drake_twin.twin.builder import TwinConfig, gripper_exclude_fn
 
-    cloud = world_cloud(episode.view, with_colors=False)
-    p = cloud.p_W
-    near = np.linalg.norm(p - X_WG[:3, 3], axis=1) < held_radius
-    near &= p[:, 2] > -seg.table.offset + 0.01
-    near &= ~gripper_exclude_fn(X_WG, state.gripper_width, TwinConfig())(p)
-    near &= ~_gripper_mask_fn(X_WG)(p)
-    if near.sum() < 30:
-        raise PlanningError(f"no held object seen near the gripper ({int(near.sum())} depth points within "
-                            f"{held_radius} m of the tool frame): is the gripper holding something?")
-    pix = cloud.pixels[near] if hasattr(cloud, "pixels") else None
-    if pix is None:
-        p_C = transform_points(invert(episode.camera.X_WC), p[near])
-        pix = np.round(project_points(p_C, episode.camera.intrinsics)[:, ::-1]).astype(int)
-    h, w = episode.depth.shape
-    mask = np.zeros((h, w), bool)
-    pix = pix[(pix[:, 0] >= 0) & (pix[:, 0] < h) & (pix[:, 1] >= 0) & (pix[:, 1] < w)]
-    mask[pix[:, 0], pix[:, 1]] = True
+    try:
+        mask = observe_held_object(episode.view, X_WG, table_height=float(-seg.table.offset), held_radius=held_radius,
+                                   exclude_fn=gripper_exclude_fn(X_WG, state.gripper_width, TwinConfig()))
+    except PerceptionError as exc:
+        raise PlanningError(str(exc)) from None
     label, words = label_of(spec.manipulated)
     objects.insert(0, TaskObject(f"manipulated_{words[-1]}", "manipulated", label, mask, words))
     return Observed(spec, objects, float(-seg.table.offset), None)

@@ -47,6 +47,7 @@ from drake_twin.runtime.run_folder import RunFolder, hash_folder, stage_key
 from drake_twin.sim.rollout import PerturbationConfig
 from drake_twin.sim.scene import SimSettings
 from drake_twin.twin.builder import TwinConfig
+from drake_twin.vlm.protocol import VLMConfig
 
 __all__ = ["PlanConfig", "plan", "decide_phase"]
 
@@ -60,7 +61,9 @@ class PlanConfig:
     ``held_width``: m; a gripper opening below it means the robot holds the object
     (``phase: auto``). ``max_grasps``: grasps tried in rank order. ``top_k``:
     alternatives kept in the plan. ``weld_targets``: targets are welded in rollouts
-    (light thin-walled containers need 1 ms steps to settle as free bodies)."""
+    (light thin-walled containers need 1 ms steps to settle as free bodies).
+    ``vlm``: the OpenAI-compatible server the ``vlm`` / ``both`` judges ask (None:
+    no VLM; ``plan(vlm=...)`` may pass a client instead)."""
 
     random_seed: int = 0
     phase: Literal["auto", "grasp", "place"] = "auto"
@@ -78,6 +81,7 @@ class PlanConfig:
     trajectory: TrajectoryConfig = field(default_factory=TrajectoryConfig)
     max_grasps: int = 40
     top_k: int = 5
+    vlm: VLMConfig | None = None
 
     def __post_init__(self):
         if self.max_grasps < 1 or self.top_k < 0:
@@ -101,9 +105,13 @@ def decide_phase(episode: Episode, config: PlanConfig, phase: str | None = None)
 def plan(episode: Episode | str | pathlib.Path, config: PlanConfig | None = None, *, out_dir: str | pathlib.Path,
          seed: int | None = None, phase: str | None = None, vlm=None, review_html: bool = True) -> Plan:
     """Plan one phase for ``episode`` and write the run folder ``out_dir``.
-    ``seed`` overrides ``config.random_seed``; ``review_html`` also writes ``review.html``
-    (Meshcat, :func:`drake_twin.viz.write_review_html`, ~1-2 s). Raises PlanningError
-    when nothing is feasible."""
+    ``seed`` overrides ``config.random_seed``; ``vlm``: anything with
+    ``ask(prompt, images, *, schema)`` for the ``vlm`` / ``both`` judges (default: an
+    :class:`drake_twin.vlm.OpenAIChatClient` on ``config.vlm`` when the judge needs
+    one); ``review_html`` also writes ``review.html`` (Meshcat,
+    :func:`drake_twin.viz.write_review_html`, ~1-2 s). Progress of the long stages is
+    logged on ``drake_twin.planning.progress`` (``candidates 40/128``). Raises
+    PlanningError when nothing is feasible."""
     from drake_twin.planning import _phases
 
     config = config or PlanConfig()
@@ -111,13 +119,17 @@ def plan(episode: Episode | str | pathlib.Path, config: PlanConfig | None = None
         config = dataclasses.replace(config, random_seed=int(seed))
     if not isinstance(episode, Episode):
         episode = load_episode(episode)
+    if vlm is None and config.vlm is not None and config.judge.needs_image:
+        from drake_twin.vlm import OpenAIChatClient
+
+        vlm = OpenAIChatClient(config.vlm)
     run = RunFolder(out_dir)
     with run.logging_to():
         start = time.perf_counter()
         chosen = decide_phase(episode, config, phase)
         inputs = {"episode": str(episode.path) if episode.path else None,
                   "files": hash_folder(episode.path) if episode.path else {}, "seed": config.random_seed,
-                  "phase": chosen}
+                  "phase": chosen, "instruction": episode.instruction}
         config_dict = to_dict(config)
         run.write_yaml("config.yaml", config_dict)
         run.write_json("inputs.json", inputs)

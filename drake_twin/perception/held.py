@@ -1,0 +1,75 @@
+"""The object the gripper holds, seen in a view: its pixel mask.
+
+In the place phase the held object hangs in the gripper, above the table, where the
+table-top segmenter does not look. Its mask is made of the depth points within
+``held_radius`` of the tool frame, above the table, that are neither the gripper
+(``exclude_fn``: finger and palm boxes, e.g. :func:`drake_twin.twin.gripper_exclude_fn`)
+nor the wrist and arm behind the pads (:func:`wrist_capsule_fn`).
+
+    mask = observe_held_object(view, X_WG, table_height=h, exclude_fn=fingers)
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import numpy as np
+
+from drake_twin.geometry import invert, transform_points
+from drake_twin.perception.cloud import PerceptionError, world_cloud
+
+__all__ = ["HELD_RADIUS", "MIN_HELD_POINTS", "wrist_capsule_fn", "observe_held_object"]
+
+HELD_RADIUS = 0.12
+"""m: points farther than this from the tool frame are not the held object (the
+paper's objects are at most ~20 cm long and grasped near their middle)."""
+
+MIN_HELD_POINTS = 30
+"""Fewer depth points than this near the tool: nothing is held (a 3 cm cube at
+0.6 m gives several hundred on a 640 x 480 view)."""
+
+
+def wrist_capsule_fn(X_WG: np.ndarray, radius: float = 0.06, length: float = 0.25) -> Callable[[np.ndarray], np.ndarray]:
+    """``is_robot(p_W (N, 3)) -> (N,) bool``: points of the wrist and arm behind the
+    pads, a capsule of ``radius`` m from ``3 cm`` behind the tool frame back to
+    ``length`` m along its -z (G: +z approach)."""
+    X_GW = invert(np.asarray(X_WG, dtype=float))
+
+    def is_robot(p_W):
+        p_G = transform_points(X_GW, p_W)
+        t = np.clip(p_G[:, 2], -length, -0.03)
+        d = np.linalg.norm(p_G - np.column_stack([np.zeros_like(t), np.zeros_like(t), t]), axis=1)
+        return d < radius
+
+    return is_robot
+
+
+def observe_held_object(view, X_WG: np.ndarray, *, table_height: float,
+                        exclude_fn: Callable[[np.ndarray], np.ndarray] | None = None,
+                        held_radius: float = HELD_RADIUS, min_points: int = MIN_HELD_POINTS) -> np.ndarray:
+    """``(H, W)`` bool mask of the object held at tool pose ``X_WG (4, 4)`` in ``view``
+    (a :class:`drake_twin.episode.CameraView`). Points count when within
+    ``held_radius`` m of the tool frame, 1 cm above ``table_height`` (m, world z),
+    not in ``exclude_fn`` (the gripper's boxes) and not in the wrist capsule.
+    Raises PerceptionError when fewer than ``min_points`` remain."""
+    X_WG = np.asarray(X_WG, dtype=float)
+    if X_WG.shape != (4, 4) or not np.all(np.isfinite(X_WG)):
+        raise PerceptionError(f"X_WG must be a finite 4x4 transform, got shape {X_WG.shape}")
+    if not held_radius > 0:
+        raise PerceptionError(f"held_radius must be > 0 m, got {held_radius}")
+    cloud = world_cloud(view, with_colors=False)
+    p = cloud.p_W
+    near = np.linalg.norm(p - X_WG[:3, 3], axis=1) < held_radius
+    near &= p[:, 2] > table_height + 0.01
+    if exclude_fn is not None:
+        near &= ~np.asarray(exclude_fn(p), dtype=bool)
+    near &= ~wrist_capsule_fn(X_WG)(p)
+    if near.sum() < min_points:
+        raise PerceptionError(f"no held object seen near the gripper ({int(near.sum())} depth points within "
+                              f"{held_radius} m of the tool frame, {min_points} needed): is the gripper holding something?")
+    h, w = view.depth.shape
+    pix = cloud.pixels[near]
+    pix = pix[(pix[:, 0] >= 0) & (pix[:, 0] < h) & (pix[:, 1] >= 0) & (pix[:, 1] < w)]
+    mask = np.zeros((h, w), bool)
+    mask[pix[:, 0], pix[:, 1]] = True
+    return mask
