@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from drake_twin.geometry import CameraIntrinsics, invert, make_transform, rotation_from_axis_angle, transform_points
+from drake_twin.twin.align.prefilter import splat_scores
 from drake_twin.twin.align.types import AlignConfig, ExcludeFn, Observation
 from drake_twin.twin.render import MeshRenderer
 
@@ -155,23 +156,31 @@ def _evaluate(renderer: MeshRenderer, crop: CropView, R_VO: np.ndarray, p_VO: np
 
 def coarse_search(renderer: MeshRenderer, rotations: np.ndarray, crop: CropView, scale0: float,
                   center_O: np.ndarray, radius_O: float, config: AlignConfig, *, features=None,
-                  step: float | None = None) -> CoarseResult:
+                  step: float | None = None, samples: tuple[np.ndarray, np.ndarray] | None = None) -> CoarseResult:
     """Best hypothesis over ``rotations (n, 3, 3)`` (``R_VO``), then a local search around
     the ``local_top_k`` best (axis perturbations of ``step``, halved ``local_iterations``
     times; ``step`` defaults to half the grid's typical spacing). ``center_O`` /
     ``radius_O``: the unit mesh's bounding-box centre and half-diagonal; ``scale0`` the
-    initial scale."""
+    initial scale. ``samples``: the unit mesh's oriented surface points
+    (:func:`~drake_twin.twin.align.prefilter.surface_samples`); with them and
+    ``config.prefilter_top_k`` only that many best pre-filtered hypotheses are rendered
+    (the others keep score -inf)."""
     m_o = crop_points(crop, crop.depth, observed=True).mean(axis=0)
     A_o = np.count_nonzero(crop.mask & ~crop.ignore)
     ray = m_o / np.linalg.norm(m_o)
-    poses, scales, scores = [], [], []
+    p_VO = m_o + ray * 0.5 * scale0 * radius_O - rotations @ (scale0 * np.asarray(center_O, dtype=float))
+    evaluated = np.arange(len(rotations))
+    if samples is not None and 0 < config.prefilter_top_k < len(rotations):
+        cheap = splat_scores(samples, rotations, crop, p_VO, scale0, m_o, config,
+                             downsample=config.prefilter_downsample)
+        evaluated = np.sort(np.argsort(-cheap, kind="stable")[: config.prefilter_top_k])
+    poses = [make_transform(R, p) for R, p in zip(rotations, p_VO)]
+    scales, scores = [scale0] * len(rotations), [-np.inf] * len(rotations)
     renders = 0
-    for R_VO in rotations:
-        p_VO = m_o + ray * 0.5 * scale0 * radius_O - R_VO @ (scale0 * center_O)
-        score, X_VO, s, n = _evaluate(renderer, crop, R_VO, p_VO, scale0, radius_O, m_o, A_o,
-                                      config.coarse_corrections, config)
+    for i in evaluated:
+        scores[i], poses[i], scales[i], n = _evaluate(renderer, crop, rotations[i], p_VO[i], scale0, radius_O, m_o,
+                                                      A_o, config.coarse_corrections, config)
         renders += n
-        poses.append(X_VO), scales.append(s), scores.append(score)
     grid_scores = np.asarray(scores)
     if step is None:  # half the typical nearest-neighbour spacing of a uniform set of this size
         step = 0.5 * 2.0 * (np.pi / len(rotations)) ** (1.0 / 3.0)

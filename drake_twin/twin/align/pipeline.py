@@ -17,6 +17,7 @@ import trimesh
 
 from drake_twin.geometry import invert, make_transform, rotation_from_axis_angle, transform_points
 from drake_twin.twin.align.coarse import CropView, coarse_search, crop_points, make_crop, score_depth
+from drake_twin.twin.align.prefilter import surface_samples
 from drake_twin.twin.align.refine import auto_voxel, bbox_scale_ratio, evaluate, register, sorted_extents
 from drake_twin.twin.align.rotations import super_fibonacci_rotations
 from drake_twin.twin.align.types import (AlignConfig, AlignmentError, AlignmentResult, Observation, as_exclude_fn,
@@ -127,7 +128,9 @@ def align_two_stage(mesh: trimesh.Trimesh, observation: Observation, config: Ali
     t = time.perf_counter()
     crop = make_crop(obs, p_WP, config.render_size, config.crop_margin, exclude_fn)
     rotations = super_fibonacci_rotations(config.num_rotations)
-    coarse = coarse_search(renderer, rotations, crop, scale0, center_O, radius_O, config, features=features)
+    samples = surface_samples(mesh, config.prefilter_points, rng) if config.prefilter_top_k > 0 else None
+    coarse = coarse_search(renderer, rotations, crop, scale0, center_O, radius_O, config, features=features,
+                           samples=samples)
     timings["coarse"] = time.perf_counter() - t
     _LOG.info("coarse: %d hypotheses, %d renders, score %.3f, scale %.4f in %.2f s", len(rotations), coarse.renders,
               coarse.score, coarse.scale, timings["coarse"])

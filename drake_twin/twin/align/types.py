@@ -41,7 +41,10 @@ class AlignConfig:
     refine_render_size: tuple[int, int] = (320, 240)  # model-side partial cloud renders
     crop_margin: float = 1.5                   # virtual crop camera's field / object's angular size
     coarse_corrections: int = 1                # centroid + silhouette-area scale corrections per hypothesis
-    local_top_k: int = 4                       # best grid hypotheses refined by a local rotation search
+    prefilter_top_k: int = 24                  # hypotheses rendered after the point-splat pre-filter; 0 = all
+    prefilter_points: int = 6000               # oriented surface samples splatted by the pre-filter
+    prefilter_downsample: int = 2              # pre-filter image = render_size / this
+    local_top_k: int = 2                       # best grid hypotheses refined by a local rotation search
     local_iterations: int = 3                  # step halvings of that search
     silhouette_weight: float = 1.0             # score = w_s IoU - w_d depth residual + w_c colour + w_f features
     depth_weight: float = 0.5
@@ -77,6 +80,8 @@ class AlignConfig:
             raise ValueError(f"voxel_size must be positive metres or null, got {self.voxel_size}")
         if self.icp_threshold is not None and self.icp_threshold <= 0:
             raise ValueError(f"icp_threshold must be positive metres or null, got {self.icp_threshold}")
+        if self.prefilter_top_k < 0 or self.prefilter_points < 100 or self.prefilter_downsample < 1:
+            raise ValueError("prefilter_top_k must be >= 0 (0 = off), prefilter_points >= 100, prefilter_downsample >= 1")
         if self.refine_hypotheses < 1 or self.hypothesis_separation < 0:
             raise ValueError("refine_hypotheses must be >= 1 and hypothesis_separation >= 0 rad")
         if self.refine_rounds < 1 or self.ransac_iterations < 1 or self.icp_iterations < 1:

@@ -1,0 +1,71 @@
+"""drake_twin.twin.align.prefilter: the point-splat pre-filter of the coarse stage."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+
+from drake_twin.episode import CameraInfo, CameraView
+from drake_twin.geometry import (CameraIntrinsics, invert, look_at, make_transform, rotation_from_axis_angle,
+                                 transform_points)
+from drake_twin.twin.align import AlignConfig, Observation, make_crop, super_fibonacci_rotations
+from drake_twin.twin.align.coarse import _render
+from drake_twin.twin.align.prefilter import _splat, splat_scores, surface_samples
+from drake_twin.twin.render import MeshRenderer
+
+K = CameraIntrinsics(320, 240, 300.0, 300.0, 159.5, 119.5)
+
+
+@pytest.fixture(scope="module")
+def scene():
+    """An L-shaped block (no symmetry), unit extent, seen at scale 0.12 from 0.6 m."""
+    mesh = trimesh.util.concatenate([trimesh.creation.box((1.0, 0.4, 0.3)),
+                                     trimesh.creation.box((0.3, 0.8, 0.3), transform=make_transform(None, [0.35, 0.4, 0]))])
+    mesh = trimesh.Trimesh(mesh.vertices - mesh.bounds.mean(axis=0), mesh.faces).subdivide()
+    renderer = MeshRenderer(mesh)
+    X_WC = look_at([0.6, 0.2, 0.4], [0.0, 0.0, 0.0])
+    X_WO = make_transform(rotation_from_axis_angle([0.2, 1.0, 0.4], 2.0))
+    depth = renderer.render_depth(invert(X_WO) @ X_WC, K, scale=0.12)
+    obs = Observation(np.isfinite(depth), CameraView(np.zeros((240, 320, 3), np.uint8), depth, CameraInfo(K, X_WC)))
+    obs = obs.validated()
+    crop = make_crop(obs, obs.p_WP, (160, 120), 1.5, None)
+    return mesh, renderer, crop, X_WO
+
+
+def test_splat_depth_matches_the_render(scene):
+    mesh, renderer, crop, X_WO = scene
+    X_VO = invert(crop.X_WV) @ X_WO
+    rendered = _render(renderer, crop, X_VO, 0.12, 1.0)
+    p_O, n_O = surface_samples(mesh, 20000, np.random.default_rng(0))
+    Ki = crop.intrinsics
+    P = transform_points(X_VO, 0.12 * p_O)[None]
+    zbuf = _splat(P, (n_O @ X_VO[:3, :3].T)[None], (Ki.fx, Ki.fy, Ki.cx, Ki.cy), Ki.width, Ki.height)[0]
+    both = np.isfinite(rendered) & np.isfinite(zbuf)
+    # splats cover most of the silhouette (pin-holes and rim pixels differ: >= 85 %) ...
+    assert np.count_nonzero(both) >= 0.85 * np.count_nonzero(np.isfinite(rendered))
+    # ... near the rendered depth: the z-buffer keeps the nearest of several samples per pixel,
+    # biased towards the camera by up to one pixel's depth gradient (a pixel is ~1.2 mm here,
+    # faces ~45 deg to the view): measured median 1.8 mm, mean -1.1 mm
+    assert np.median(np.abs(zbuf[both] - rendered[both])) < 2.5e-3
+
+
+def test_prefilter_ranks_the_true_rotation_near_the_top(scene):
+    mesh, renderer, crop, X_WO = scene
+    R_VO_true = (invert(crop.X_WV) @ X_WO)[:3, :3]
+    rotations = np.concatenate([super_fibonacci_rotations(240), R_VO_true[None]])
+    m_o = crop.points_V(crop.depth, crop.mask & np.isfinite(crop.depth)).mean(axis=0)
+    ray = m_o / np.linalg.norm(m_o)
+    p_VO = m_o + ray * 0.5 * 0.12 - rotations @ np.zeros(3)  # the coarse stage's placement (centre_O = 0)
+    scores = splat_scores(surface_samples(mesh, 6000, np.random.default_rng(1)), rotations, crop, p_VO, 0.12, m_o,
+                          AlignConfig())
+    rank = int(np.count_nonzero(scores > scores[-1]))
+    # the true rotation must survive the default cut (prefilter_top_k = 24 of 241); measured rank 0
+    assert rank < 5, rank
+
+
+def test_prefilter_config_is_checked():
+    with pytest.raises(ValueError, match="prefilter_top_k must be >= 0"):
+        AlignConfig(prefilter_top_k=-1)
+    with pytest.raises(ValueError, match="prefilter_points >= 100"):
+        AlignConfig(prefilter_points=10)
