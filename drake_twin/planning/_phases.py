@@ -303,10 +303,9 @@ class PlacePhase(_Phase):
         return self.choose(scene, cands, twins, manip, X_GO, condition)
 
     def candidates(self, scene, region, points_O, X_GO, judge) -> dict:
-        from drake_twin.planning.candidates import check_reachability, sample_place_candidates
+        from drake_twin.planning._simulate import make_rollout_executor, reach_candidates, roll_out
+        from drake_twin.planning.candidates import sample_place_candidates
         from drake_twin.planning.ranker import SuccessRanker
-        from drake_twin.sim.ik import solve_ik
-        from drake_twin.sim.rollout import Candidate, evaluate_candidate
 
         key = self.key + ":candidates"
         cached = self.folder.cached("candidates.json", key)
@@ -316,39 +315,23 @@ class PlacePhase(_Phase):
         t = time.perf_counter()
         c = sample_place_candidates(region, points_O, X_GO, self.config.candidates, self.rng(2))
         camera_at = self.camera_at(region)  # None: the geometric judge needs no pictures
-        camera = None
-        if camera_at is not None:
-            from drake_twin.sim.camera import OutcomeCamera
-
-            camera = OutcomeCamera(*camera_at)
-        plant, ctx = scene.plant, scene.plant_context
-        arm = scene.robot.arm_position_indices(plant)
-        q0 = self.q_current()
-        ik_rng = self.rng(3)
-
-        def reach(X_WG):
-            seed = plant.GetPositions(ctx).copy()
-            seed[arm] = q0
-            r = solve_ik(plant, ctx, scene.robot.tool_frame, X_WG, arm, config=self.ik_config(), q_seed=seed, rng=ik_rng)
-            return r.success, r.q_arm
-
-        check_reachability(c, reach)
-        self.timings["ik_s"] = time.perf_counter() - t
-        t = time.perf_counter()
-        rng = self.rng(4)
+        # made before the IK: a process pool's workers build their scenes meanwhile
+        with make_rollout_executor(scene, self.config.executor) as executor:
+            reach_candidates(scene, c, self.q_current(), self.ik_config(), self.rng(3),
+                             progress=lambda done, total: self.progress("ik", done, total))
+            self.timings["ik_s"] = time.perf_counter() - t
+            t = time.perf_counter()
+            results = roll_out(executor, c, seed=self.config.random_seed, perturbations=self.config.perturbations,
+                               judge=judge, camera_at=camera_at,
+                               progress=lambda done, total: self.progress("candidates", done, total))
         rows = []
         for i in range(len(c)):
-            self.progress("candidates", i + 1, len(c))
             row = {"index": i, "X_WO": pose_to_dict(c.X_WO[i]), "X_WG": pose_to_dict(c.X_WG[i]),
                    "rotation": c.rotation[i], "reachable": bool(c.reachable[i]), "label": None}
             if c.reachable[i]:
                 row["q_arm"] = c.q_arm[i].tolist()
-                try:
-                    res = evaluate_candidate(scene, Candidate(c.X_WO[i], c.q_arm[i]), index=i,
-                                             perturbations=self.config.perturbations, rng=rng, judge=judge,
-                                             camera=camera)
-                except RuntimeError as exc:  # a diverging contact solve (NaN poses): a failed candidate
-                    log.warning("candidate %d: rollout diverged (%s); labelled a failure", i, str(exc)[:80])
+                res = results[i]
+                if not res.outcomes:  # a diverging contact solve (NaN poses): a failed candidate
                     row.update(label=0.0, successes=[0.0], diverged=True)
                     rows.append(row)
                     continue
@@ -362,7 +345,8 @@ class PlacePhase(_Phase):
         self.timings["rollouts_s"] = time.perf_counter() - t
         sim = [r for r in rows if r["label"] is not None]
         log.info("candidates: %d sampled, %d reachable, %d successful rollouts (%d rollouts in %.1f s)",
-                 len(rows), len(sim), sum(r["label"] > 0 for r in sim), scene.rollouts, self.timings["rollouts_s"])
+                 len(rows), len(sim), sum(r["label"] > 0 for r in sim),
+                 sum(len(r.outcomes) for r in results.values()), self.timings["rollouts_s"])
         if sim:
             t = time.perf_counter()
             ranker = SuccessRanker(self.config.ranker).fit(_poses([r["X_WO"] for r in sim]), [r["label"] for r in sim])

@@ -43,6 +43,7 @@ from drake_twin.planning.candidates import CandidateConfig
 from drake_twin.planning.judges import JudgeConfig
 from drake_twin.planning.ranker import RankerConfig
 from drake_twin.planning.trajectory import TrajectoryConfig
+from drake_twin.runtime.executors import ExecutorConfig
 from drake_twin.runtime.run_folder import RunFolder, hash_folder, stage_key
 from drake_twin.sim.rollout import PerturbationConfig
 from drake_twin.sim.scene import SimSettings
@@ -63,7 +64,9 @@ class PlanConfig:
     alternatives kept in the plan. ``weld_targets``: targets are welded in rollouts
     (light thin-walled containers need 1 ms steps to settle as free bodies).
     ``vlm``: the OpenAI-compatible server the ``vlm`` / ``both`` judges ask (None:
-    no VLM; ``plan(vlm=...)`` may pass a client instead)."""
+    no VLM; ``plan(vlm=...)`` may pass a client instead).
+    ``executor``: where the candidate rollouts run (serial, a process pool, Ray);
+    every kind gives the same candidates and plan for a seed."""
 
     random_seed: int = 0
     phase: Literal["auto", "grasp", "place"] = "auto"
@@ -81,6 +84,7 @@ class PlanConfig:
     trajectory: TrajectoryConfig = field(default_factory=TrajectoryConfig)
     max_grasps: int = 40
     top_k: int = 5
+    executor: ExecutorConfig = field(default_factory=ExecutorConfig)
     vlm: VLMConfig | None = None
 
     def __post_init__(self):
@@ -133,7 +137,8 @@ def plan(episode: Episode | str | pathlib.Path, config: PlanConfig | None = None
         config_dict = to_dict(config)
         run.write_yaml("config.yaml", config_dict)
         run.write_json("inputs.json", inputs)
-        key = stage_key(inputs, config_dict)
+        # the executor changes where rollouts run, not their results: not part of the cache key
+        key = stage_key(inputs, {k: v for k, v in config_dict.items() if k != "executor"})
         log.info("plan: %s phase for %s (seed %d, key %s)", chosen, inputs["episode"], config.random_seed, key[:12])
         runner = _phases.GraspPhase if chosen == "grasp" else _phases.PlacePhase
         result = runner(episode, config, run, key, vlm=vlm).run()

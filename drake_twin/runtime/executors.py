@@ -9,7 +9,17 @@ executor: the same seed gives identical results everywhere (``tests/test_executo
 Results come back in candidate order.
 
 A ``judge`` given to the process or Ray executor must be picklable (a module-level
-function or a dataclass instance with ``__call__``).
+function, or an instance of a module-level class such as
+:class:`drake_twin.planning.judges.GeometricJudge`); a stateful judge (one that
+counts calls or talks to a server) belongs in the caller, applied to the returned
+outcomes in order. A rollout whose contact solve diverges (Drake raises a
+RuntimeError on NaN poses) does not stop the batch: its result has no outcomes
+and ``extra["diverged"]`` holds the message.
+
+The serial executor can reuse a scene the caller already built
+(``make_executor(spec, config, scene=scene)``); the process pool starts its
+workers when it is made, so they build their scenes while the caller does other
+work (IK, say).
 """
 
 from __future__ import annotations
@@ -20,7 +30,7 @@ from typing import Callable, Literal, Sequence
 
 import numpy as np
 
-from drake_twin.errors import AdapterUnavailableError
+from drake_twin.errors import AdapterUnavailableError, ConfigError
 
 log = logging.getLogger(__name__)
 
@@ -59,14 +69,22 @@ class _Job:
 
 def _evaluate(scene, job: _Job, cameras: dict):
     from drake_twin.sim.camera import OutcomeCamera
-    from drake_twin.sim.rollout import evaluate_candidate
+    from drake_twin.sim.rollout import CandidateResult, evaluate_candidate
 
     camera = None
     if job.camera is not None:
         key = (tuple(np.asarray(job.camera[0], dtype=float)), job.camera[1])
         camera = cameras.get(key) or cameras.setdefault(key, OutcomeCamera(job.camera[0], job.camera[1]))
-    return evaluate_candidate(scene, job.candidate, index=job.index, perturbations=job.perturbations,
-                              rng=candidate_rng(job.seed, job.index), judge=job.judge, camera=camera)
+    try:
+        return evaluate_candidate(scene, job.candidate, index=job.index, perturbations=job.perturbations,
+                                  rng=candidate_rng(job.seed, job.index), judge=job.judge, camera=camera)
+    except RuntimeError as exc:  # a diverging contact solve (NaN poses): reported, the batch goes on
+        log.warning("candidate %d: rollout diverged (%s)", job.index, str(exc)[:80])
+        return CandidateResult(job.index, [], extra={"diverged": str(exc)})
+
+
+def _ready() -> bool:
+    return True
 
 
 class RolloutExecutor:
@@ -75,17 +93,23 @@ class RolloutExecutor:
     kind = "base"
 
     def run(self, candidates: Sequence, *, seed: int, perturbations=None, judge: Callable | None = None,
-            camera: tuple | None = None, first_index: int = 0) -> list:
+            camera: tuple | None = None, first_index: int = 0, indices: Sequence[int] | None = None) -> list:
         """One :class:`~drake_twin.sim.rollout.CandidateResult` per candidate, in order.
         ``perturbations``: a PerturbationConfig (default: one nominal rollout) or a
         list of Perturbation; ``camera``: ``(p_W_center, OutcomeCameraConfig)`` to
         render every outcome; ``first_index`` offsets the candidates' seeds so
-        later batches of one run draw fresh noise."""
+        later batches of one run draw fresh noise; ``indices`` (one per candidate)
+        replaces ``first_index + i`` as each candidate's index and seed, so a subset
+        of a candidate list keeps the indices and noise it has in the whole list."""
         from drake_twin.sim.rollout import PerturbationConfig
 
         perturbations = PerturbationConfig(count=1) if perturbations is None else perturbations
-        jobs = [_Job(first_index + i, c, int(seed), perturbations, judge, camera) for i, c in enumerate(candidates)]
-        return self._map(jobs)
+        if indices is None:
+            indices = range(first_index, first_index + len(candidates))
+        elif len(indices) != len(candidates):
+            raise ConfigError(f"indices has {len(indices)} entries for {len(candidates)} candidates")
+        jobs = [_Job(int(k), c, int(seed), perturbations, judge, camera) for k, c in zip(indices, candidates)]
+        return self._map(jobs) if jobs else []
 
     def _map(self, jobs: list[_Job]) -> list:
         raise NotImplementedError
@@ -103,10 +127,10 @@ class RolloutExecutor:
 class _SerialExecutor(RolloutExecutor):
     kind = "serial"
 
-    def __init__(self, spec):
+    def __init__(self, spec, scene=None):
         from drake_twin.sim.scene import build_scene
 
-        self.scene = build_scene(spec)
+        self.scene = build_scene(spec) if scene is None else scene
         self._cameras: dict = {}
 
     def _map(self, jobs):
@@ -140,6 +164,7 @@ class _ProcessExecutor(RolloutExecutor):
         self._pool = ProcessPoolExecutor(max_workers=config.workers,
                                          mp_context=multiprocessing.get_context(config.start_method),
                                          initializer=_init_worker, initargs=(spec,))
+        self._pool.submit(_ready)  # start the workers now: they build their scenes in the background
 
     def _map(self, jobs):
         chunk = max(1, len(jobs) // (4 * self.workers))
@@ -184,11 +209,15 @@ class _RayExecutor(RolloutExecutor):
         self._actors = []
 
 
-def make_executor(spec, config: ExecutorConfig = ExecutorConfig()) -> RolloutExecutor:
+def make_executor(spec, config: ExecutorConfig = ExecutorConfig(), *, scene=None) -> RolloutExecutor:
     """An executor for ``spec`` (a :class:`~drake_twin.sim.scene.SceneSpec`) of the
-    configured kind. Use it as a context manager, or call ``close()``."""
+    configured kind. ``scene``: a PlanningScene already built from ``spec``, reused
+    by the serial executor (the others build one per worker). Use it as a context
+    manager, or call ``close()``."""
+    if scene is not None and scene.spec is not spec:
+        raise ConfigError("make_executor: the scene given was not built from this spec (scene.spec is not spec)")
     if config.kind == "serial":
-        return _SerialExecutor(spec)
+        return _SerialExecutor(spec, scene)
     if config.kind == "process":
         return _ProcessExecutor(spec, config)
     if config.kind == "ray":
