@@ -3,7 +3,9 @@
 It replies to ``POST /v1/chat/completions`` from a queue of :class:`Reply`
 objects, in order, and records every request (path, headers, parsed JSON body).
 When the queue is empty it answers HTTP 500 "no recorded reply left", so a test
-that makes more calls than it planned fails loudly. Use it as a context manager;
+that makes more calls than it planned fails loudly. Or it replies by a ``rule``:
+``rule(request_number, body) -> Reply`` (0-based count, parsed JSON body), for tests
+that cannot know how many calls come (one per simulated rollout, say). Use it as a context manager;
 leaving it stops the server and its threads."""
 
 from __future__ import annotations
@@ -42,8 +44,9 @@ class Recorded:
 
 
 class FakeVLMServer:
-    def __init__(self, replies: list[Reply] | None = None, *, echo_authorization: bool = False):
+    def __init__(self, replies: list[Reply] | None = None, *, echo_authorization: bool = False, rule=None):
         self.replies: list[Reply] = list(replies or [])
+        self.rule = rule
         self.requests: list[Recorded] = []
         self.echo_authorization = echo_authorization
         self._lock = threading.Lock()
@@ -62,7 +65,10 @@ class FakeVLMServer:
                     body = raw
                 with server._lock:
                     server.requests.append(Recorded(self.path, dict(self.headers.items()), body))
-                    reply = server.replies.pop(0) if server.replies else Reply(500, "no recorded reply left")
+                    if server.rule is not None:
+                        reply = server.rule(len(server.requests) - 1, body)
+                    else:
+                        reply = server.replies.pop(0) if server.replies else Reply(500, "no recorded reply left")
                 if self.path != "/v1/chat/completions":
                     reply = Reply(404, {"error": {"message": f"unknown path {self.path}"}})
                 payload = reply.body

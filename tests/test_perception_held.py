@@ -55,11 +55,11 @@ def test_held_box_mask_is_the_box_below_the_wrist():
     mask = observe_held_object(view, X_WG, table_height=0.0)
     # precision: every masked pixel is the held box (float32 depth on a box face: exact labels)
     assert mask.sum() > 100 and np.all(label[mask] == 1)
-    # recall: the box's part more than 8 cm below the tool is farther than the 6 cm
-    # wrist capsule reaches (it starts 3 cm behind the tool), so all of it is kept;
-    # 1 % of edge pixels may straddle faces (depth of the neighbour box face)
+    # recall: the wrist capsule ends flat 3 cm behind the tool, so all of the box
+    # within held_radius is kept (here: 8-10 cm below the tool, the part a round cap
+    # would have reached first); 1 % of edge pixels may straddle faces
     p_G = transform_points(invert(X_WG), _points(view).reshape(-1, 3)).reshape(label.shape + (3,))
-    deep = (label == 1) & (p_G[..., 2] > 0.08) & (p_G[..., 2] < 0.10)  # and well inside held_radius (12 cm)
+    deep = (label == 1) & (p_G[..., 2] > 0.0) & (p_G[..., 2] < 0.10)  # well inside held_radius (12 cm)
     assert deep.sum() > 50 and mask[deep].mean() >= 0.99
     # the box on the table lies within held_radius of the tool but is not held
     assert not mask[label == 2].any()
@@ -69,8 +69,10 @@ def test_wrist_capsule_and_exclude_fn_remove_points():
     view, label = _view([HELD])
     full = observe_held_object(view, X_WG, table_height=0.0)
     capsule = wrist_capsule_fn(X_WG)
-    p_W = np.array([[0.0, 0.0, 0.27], [0.0, 0.0, 0.25 - 0.10]])  # 2 cm behind the tool; 10 cm in front
-    np.testing.assert_array_equal(capsule(p_W), [True, False])  # 5 cm and 13 cm from the capsule's end (6 cm radius)
+    # on the tool axis 5 cm behind the tool; 2 cm behind (before the flat near end at
+    # 3 cm); 2 cm in front (the held object's place); 5 cm off-axis 10 cm behind
+    p_W = np.array([[0.0, 0.0, 0.30], [0.0, 0.0, 0.27], [0.0, 0.0, 0.23], [0.05, 0.0, 0.35]])
+    np.testing.assert_array_equal(capsule(p_W), [True, False, False, True])  # 6 cm radius
     # an exclude_fn dropping everything below z = 0.16 leaves only the box's upper part
     upper = observe_held_object(view, X_WG, table_height=0.0, exclude_fn=lambda p: p[:, 2] < 0.16)
     p = _points(view)
@@ -85,3 +87,16 @@ def test_nothing_held_and_bad_input_errors():
         observe_held_object(view, np.eye(3), table_height=0.0)
     with pytest.raises(PerceptionError, match="held_radius"):
         observe_held_object(view, X_WG, table_height=0.0, held_radius=0.0)
+
+
+def test_held_support_height_is_the_lowest_seen_point():
+    from drake_twin.perception.held import held_support_height
+
+    short = ([-0.02, -0.02, 0.17], [0.02, 0.02, 0.24])  # all of it within held_radius of the tool
+    view, _ = _view([short])
+    mask = observe_held_object(view, X_WG, table_height=0.0)
+    # the box's bottom is at z = 0.17 m; its lowest seen points are the side faces'
+    # bottom edges, within a pixel's footprint (0.5 m / 180 px = 2.8 mm) of it
+    assert abs(held_support_height(view, mask) - 0.17) < 0.005
+    with pytest.raises(PerceptionError, match="differs from the depth image"):
+        held_support_height(view, mask[:10])

@@ -7,6 +7,11 @@ table-top segmenter does not look. Its mask is made of the depth points within
 nor the wrist and arm behind the pads (:func:`wrist_capsule_fn`).
 
     mask = observe_held_object(view, X_WG, table_height=h, exclude_fn=fingers)
+    h_held = held_support_height(view, mask)   # the plane a twin fit may rest it on
+
+A twin fit assumes its object rests on a support plane and extends the shape down to
+it; a held object rests on nothing, so its fit gets the plane through its lowest
+seen point (:func:`held_support_height`) instead of the table.
 """
 
 from __future__ import annotations
@@ -18,7 +23,7 @@ import numpy as np
 from drake_twin.geometry import invert, transform_points
 from drake_twin.perception.cloud import PerceptionError, world_cloud
 
-__all__ = ["HELD_RADIUS", "MIN_HELD_POINTS", "wrist_capsule_fn", "observe_held_object"]
+__all__ = ["HELD_RADIUS", "MIN_HELD_POINTS", "wrist_capsule_fn", "observe_held_object", "held_support_height"]
 
 HELD_RADIUS = 0.12
 """m: points farther than this from the tool frame are not the held object (the
@@ -29,17 +34,21 @@ MIN_HELD_POINTS = 30
 0.6 m gives several hundred on a 640 x 480 view)."""
 
 
-def wrist_capsule_fn(X_WG: np.ndarray, radius: float = 0.06, length: float = 0.25) -> Callable[[np.ndarray], np.ndarray]:
+def wrist_capsule_fn(X_WG: np.ndarray, radius: float = 0.06, length: float = 0.25, *,
+                     start: float = 0.03) -> Callable[[np.ndarray], np.ndarray]:
     """``is_robot(p_W (N, 3)) -> (N,) bool``: points of the wrist and arm behind the
-    pads, a capsule of ``radius`` m from ``3 cm`` behind the tool frame back to
-    ``length`` m along its -z (G: +z approach)."""
+    pads: within ``radius`` m of the tool's z axis (G: +z approach), from ``start`` m
+    behind the tool frame back to ``length`` m, with a round end at the far side only.
+    The near end is flat: a round cap there would reach ``radius - start`` in front of
+    the pads and swallow the held object (a 5 cm cube held at its centre lost ~90 %
+    of its points to it)."""
     X_GW = invert(np.asarray(X_WG, dtype=float))
 
     def is_robot(p_W):
         p_G = transform_points(X_GW, p_W)
-        t = np.clip(p_G[:, 2], -length, -0.03)
+        t = np.clip(p_G[:, 2], -length, -start)
         d = np.linalg.norm(p_G - np.column_stack([np.zeros_like(t), np.zeros_like(t), t]), axis=1)
-        return d < radius
+        return (d < radius) & (p_G[:, 2] <= -start)
 
     return is_robot
 
@@ -73,3 +82,15 @@ def observe_held_object(view, X_WG: np.ndarray, *, table_height: float,
     mask = np.zeros((h, w), bool)
     mask[pix[:, 0], pix[:, 1]] = True
     return mask
+
+
+def held_support_height(view, mask: np.ndarray, *, percentile: float = 1.0) -> float:
+    """World height (m) of the lowest depth points of ``mask (H, W)`` in ``view``: the
+    ``percentile``-th percentile of their z (robust to a few flying pixels)."""
+    mask = np.asarray(mask, dtype=bool)
+    if mask.shape != view.depth.shape:
+        raise PerceptionError(f"mask shape {mask.shape} differs from the depth image's {view.depth.shape}")
+    z = world_cloud(view, mask, with_colors=False).p_W[:, 2]
+    if len(z) == 0:
+        raise PerceptionError("the held object's mask has no valid depth")
+    return float(np.percentile(z, percentile))

@@ -58,8 +58,8 @@ class _Phase:
         cached = self.folder.cached("perception.json", key)
         if cached is not None and (self.folder / "perception.npz").is_file():
             masks = np.load(self.folder / "perception.npz")
-            objects = [TaskObject(o["key"], o["role"], o["label"], masks[o["key"]], tuple(o["words"]))
-                       for o in cached["objects"]]
+            objects = [TaskObject(o["key"], o["role"], o["label"], masks[o["key"]], tuple(o["words"]),
+                                  o.get("support_height")) for o in cached["objects"]]
             grasps = None
             if cached["grasps"]:
                 grasps = {"X_WG": masks["grasp_X_WG"], "width": masks["grasp_width"], "score": masks["grasp_score"]}
@@ -76,7 +76,7 @@ class _Phase:
             self.folder.store("perception.json", key, {
                 "taskspec": obs.spec.to_dict(), "table_height": obs.table_height, "grasps": obs.grasps is not None,
                 "objects": [{"key": o.key, "role": o.role, "label": o.label, "words": list(o.words),
-                             "pixels": int(o.mask.sum())} for o in obs.objects]})
+                             "pixels": int(o.mask.sum()), "support_height": o.support_height} for o in obs.objects]})
         self.folder.write_json("taskspec.json", obs.spec.to_dict())
         self.timings["perception_s"] = time.perf_counter() - t
         return obs
@@ -111,7 +111,8 @@ class _Phase:
                 cfg = dataclasses.replace(self.config.twin, mesh_source=source)
                 state = self.episode.robot_state if (held and o.role == "manipulated") else None
                 twin = build_twin(self.episode.view, o.mask, o.label, cfg, rng=self.rng(10 + i),
-                                  out_dir=self.folder / "twins", name=o.key, table_height=obs.table_height,
+                                  out_dir=self.folder / "twins", name=o.key,
+                                  table_height=obs.table_height if o.support_height is None else o.support_height,
                                   robot_state=state)
                 axis = None
                 if twin.source == "library":

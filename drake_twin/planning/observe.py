@@ -25,13 +25,15 @@ log = logging.getLogger(__name__)
 @dataclass
 class TaskObject:
     """``key``: file-safe name (``manipulated_cube``); ``role``: manipulated / target;
-    ``label``: the words a mesh source sees; ``mask (H, W)`` bool."""
+    ``label``: the words a mesh source sees; ``mask (H, W)`` bool; ``support_height``
+    (m): the plane its twin's fit rests it on, when not the table (a held object)."""
 
     key: str
     role: str
     label: str
     mask: np.ndarray
     words: tuple[str, ...] = ()
+    support_height: float | None = None
 
 
 @dataclass
@@ -88,7 +90,7 @@ def observe_place_phase(episode, perception_config, rng, *, held_radius: float =
 
     # the held object (image work: drake_twin.perception.held)
     from drake_twin.perception.cloud import PerceptionError
-    from drake_twin.perception.held import observe_held_object
+    from drake_twin.perception.held import held_support_height, observe_held_object
     from drake_twin.twin.builder import TwinConfig, gripper_exclude_fn
 
     try:
@@ -97,5 +99,6 @@ def observe_place_phase(episode, perception_config, rng, *, held_radius: float =
     except PerceptionError as exc:
         raise PlanningError(str(exc)) from None
     label, words = label_of(spec.manipulated)
-    objects.insert(0, TaskObject(f"manipulated_{words[-1]}", "manipulated", label, mask, words))
+    objects.insert(0, TaskObject(f"manipulated_{words[-1]}", "manipulated", label, mask, words,
+                                 support_height=held_support_height(episode.view, mask)))
     return Observed(spec, objects, float(-seg.table.offset), None)
