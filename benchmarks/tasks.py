@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import argparse
 import concurrent.futures as futures
-import dataclasses
 import importlib.util
 import json
 import logging
@@ -31,7 +30,6 @@ import multiprocessing
 import pathlib
 import sys
 import time
-import traceback
 
 
 def _load_report():
@@ -47,45 +45,14 @@ def _load_report():
 
 _report = _load_report()
 TASKS, build_report, load_trials = _report.TASKS, _report.build_report, _report.load_trials
+# The worker lives in a module importable by name from this folder, so spawned workers
+# can unpickle it however this file was loaded (script, or importlib in a test).
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
+from _trial_worker import planner_config, run_one  # noqa: E402
 
 log = logging.getLogger("benchmarks.tasks")
 
 QUICK_CANDIDATES = 8
-
-
-def planner_config(config_path: str | None, candidates: int | None):
-    """The PlanConfig of every trial: ``config_path`` (YAML) or the defaults, with
-    ``candidates`` placement candidates when given."""
-    from drake_twin.config import load_config
-    from drake_twin.planning.planner import PlanConfig
-
-    config = load_config(PlanConfig, config_path)
-    if candidates is not None:
-        config = dataclasses.replace(config, candidates=dataclasses.replace(config.candidates, num_candidates=int(candidates)))
-    return config
-
-
-def _run_one(task: str, seed: int, out_dir: str, config_path: str | None, candidates: int | None) -> dict:
-    """Worker: one trial; any crash becomes a failed trial at stage ``error`` with its traceback."""
-    from drake_twin.world.trial import STAGES, TrialResult, run_trial
-
-    out = pathlib.Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    handler = logging.FileHandler(out / "trial.log")
-    handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
-    logging.getLogger().addHandler(handler)
-    logging.getLogger().setLevel(logging.INFO)
-    start = time.perf_counter()
-    try:
-        result = run_trial(task, seed, out, planner_config(config_path, candidates))
-        return result.to_dict()
-    except Exception as exc:  # noqa: BLE001 - a benchmark records a crash and goes on
-        log.error("trial %s seed %d crashed:\n%s", task, seed, traceback.format_exc())
-        result = TrialResult(scenario=task, seed=seed, success=False, stages={s: None for s in STAGES},
-                             failed_stage="error", reason=f"{type(exc).__name__}: {exc}",
-                             timings={"trial_s": round(time.perf_counter() - start, 3)}, out_dir=str(out))
-        (out / "trial.json").write_text(json.dumps(result.to_dict(), indent=1))
-        return result.to_dict()
 
 
 def run_benchmark(tasks: list[str], trials: int, out: pathlib.Path, *, workers: int = 2,
@@ -103,7 +70,7 @@ def run_benchmark(tasks: list[str], trials: int, out: pathlib.Path, *, workers: 
     log.info("%d trials to run, %d reused, %d workers", len(jobs), len(done), workers)
     context = multiprocessing.get_context("spawn")
     with futures.ProcessPoolExecutor(max_workers=workers, mp_context=context, max_tasks_per_child=1) as pool:
-        pending = {pool.submit(_run_one, task, seed, folder, config_path, candidates): (task, seed)
+        pending = {pool.submit(run_one, task, seed, folder, config_path, candidates): (task, seed)
                    for task, seed, folder in jobs}
         for future in futures.as_completed(pending):
             task, seed = pending[future]
