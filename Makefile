@@ -4,6 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed-$(shell cat pyproject.toml | cksum | cut -d' ' -f1)
 DEMO_OUT ?= runs/demo
+DEMO_TASK ?= cube_in_box
 
 .PHONY: demo test bench venv clean
 
@@ -20,7 +21,7 @@ venv: $(STAMP)
 
 demo: $(STAMP)
 	bash tools/system_deps.sh
-	$(VENV)/bin/drake-twin demo --out $(DEMO_OUT)
+	$(VENV)/bin/drake-twin demo --task $(DEMO_TASK) --out $(DEMO_OUT)
 
 test: $(STAMP)
 	bash tools/system_deps.sh --with-browser

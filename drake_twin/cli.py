@@ -179,9 +179,15 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
 
-    demo = sub.add_parser("demo", help="run the built-in demo scene end to end")
+    demo = sub.add_parser("demo", help="run a task end to end in the simulated world (render, plan, execute, score)",
+                          description="world render -> grasp plan -> world execute -> place plan (from the held-object "
+                                      "Episode) -> world execute -> ground-truth success; prints a short report. "
+                                      "OUT gets the Episodes, plan_grasp/ and plan_place/ run folders (each with "
+                                      "review.html), world_session/ (outcome pictures), trial.json and summary.yaml. "
+                                      "Exit 0 when the task succeeded, 1 when it failed, 3 for an unknown task.")
     demo.add_argument("--out", type=pathlib.Path, default=pathlib.Path("runs/demo"), help="run folder")
-    demo.add_argument("--scenario", default="cube_in_box", help="built-in scenario name or YAML path")
+    demo.add_argument("--task", "--scenario", dest="scenario", default="cube_in_box", metavar="NAME",
+                      help="built-in scenario (task) name or scenario YAML path; an unknown name lists the built-in ones")
     demo.add_argument("--seed", type=int, default=0)
     demo.add_argument("--config", type=pathlib.Path, default=None,
                       help="planning config YAML (default: the planner's, with 48 placement candidates)")

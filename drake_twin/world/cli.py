@@ -10,7 +10,7 @@ import time
 
 log = logging.getLogger(__name__)
 
-__all__ = ["render", "execute", "demo", "default_session_dir"]
+__all__ = ["render", "execute", "demo", "demo_report", "default_session_dir"]
 
 
 def default_session_dir(episode_dir: pathlib.Path) -> pathlib.Path:
@@ -89,6 +89,26 @@ def _demo_loop(session, out: pathlib.Path, args) -> int:
         config = dataclasses.replace(config, candidates=dataclasses.replace(config.candidates, num_candidates=DEMO_CANDIDATES))
     trial = run_trial(session.scenario, args.seed, out, config, session=session, review_html=True)
     atomic_write_yaml(out / "summary.yaml", trial.to_dict())
+    print(demo_report(trial, out))
     log.info("demo: task %s%s; summary %s", "SUCCEEDED" if trial.success else "FAILED",
              "" if trial.success else f" at {trial.failed_stage} ({trial.reason})", out / "summary.yaml")
     return 0 if trial.success else 1
+
+
+def demo_report(trial, out: pathlib.Path) -> str:
+    """The demo's short report of a :class:`~drake_twin.world.trial.TrialResult`: the
+    verdict, each stage, the times, the predicted success and where to look."""
+    mark = {True: "ok", False: "FAILED", None: "-"}
+    lines = [f"demo: task {trial.scenario} (seed {trial.seed}): " + ("SUCCESS" if trial.success else
+             f"FAILURE at {trial.failed_stage} ({trial.reason})")]
+    lines.append("  stages: " + ", ".join(f"{k} {mark[v]}" for k, v in trial.stages.items()))
+    t = trial.timings
+    times = [f"{k.removesuffix('_s').replace('_', ' ')} {t[k]:.1f} s" for k in
+             ("world_render_s", "grasp_plan_s", "grasp_execute_s", "place_plan_s", "place_execute_s") if k in t]
+    lines.append("  times: " + ", ".join(times))
+    if trial.predicted is not None:
+        lines.append(f"  predicted success of the place plan: {trial.predicted:.2f}")
+    pages = [p for p in (out / "plan_grasp" / "review.html", out / "plan_place" / "review.html") if p.is_file()]
+    lines.append("  review: " + (", ".join(str(p) for p in pages) if pages else "no review page written"))
+    lines.append(f"  summary: {out / 'summary.yaml'}")
+    return "\n".join(lines)
