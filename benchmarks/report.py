@@ -153,7 +153,8 @@ def _plot_matrix(tasks: list[str], columns: list[str], counts: np.ndarray, path:
     for i in range(counts.shape[0]):
         for j in range(counts.shape[1]):
             if counts[i, j]:
-                ax.text(j, i, str(counts[i, j]), ha="center", va="center", fontsize=9)
+                dark = counts[i, j] > 0.6 * counts.max()
+                ax.text(j, i, str(counts[i, j]), ha="center", va="center", fontsize=9, color="white" if dark else "black")
     ax.set_xticks(range(len(columns)), [c.replace("_", "\n").replace(" (", "\n(") for c in columns], fontsize=8)
     ax.set_yticks(range(len(tasks)), tasks, fontsize=8)
     ax.set_title("failed trials by the stage that failed")
