@@ -44,7 +44,7 @@ class AlignConfig:
     prefilter_top_k: int = 24                  # hypotheses rendered after the point-splat pre-filter; 0 = all
     prefilter_points: int = 6000               # oriented surface samples splatted by the pre-filter
     prefilter_downsample: int = 2              # pre-filter image = render_size / this
-    local_top_k: int = 2                       # best grid hypotheses refined by a local rotation search
+    local_top_k: int = 4                       # best grid hypotheses refined by a local rotation search
     local_iterations: int = 3                  # step halvings of that search
     silhouette_weight: float = 1.0             # score = w_s IoU - w_d depth residual + w_c colour + w_f features
     depth_weight: float = 0.5
