@@ -112,3 +112,27 @@ def test_executor_rejects_mismatched_indices_and_scene(tmp_path):
         other = cube_on_box_spec(tmp_path / "other")
         with pytest.raises(ConfigError, match="not built from this spec"):
             make_executor(other, ExecutorConfig(kind="serial"), scene=ex.scene)
+
+
+def test_ik_iteration_limit():
+    from pydrake.multibody.plant import MultibodyPlant
+
+    from drake_twin.sim.ik import IKConfig, solve_ik
+    from drake_twin.sim.robot import add_robot, load_robot_config
+
+    plant = MultibodyPlant(0.0)
+    robot = add_robot(plant, load_robot_config("kinova_gen3_lite"))
+    plant.Finalize()
+    ctx = plant.CreateDefaultContext()
+    arm = robot.arm_position_indices(plant)
+    home = plant.GetPositions(ctx).copy()
+    q = home.copy()
+    q[arm] += np.array([0.4, 0.3, -0.3, 0.2, 0.3, -0.4])  # a reachable target: forward kinematics of q
+    plant.SetPositions(ctx, q)
+    X_WG = plant.CalcRelativeTransform(ctx, plant.world_frame(), robot.tool_frame).GetAsMatrix4()
+    plant.SetPositions(ctx, home)
+    config = IKConfig(min_distance=0.0, restarts=0, max_iterations=100)
+    result = solve_ik(plant, ctx, robot.tool_frame, X_WG, arm, config=config, rng=np.random.default_rng(0))
+    assert result.success and result.position_error <= 1e-3  # the configured Euclidean tolerance (1 mm)
+    with pytest.raises(ConfigError, match="max_iterations must be >= 1"):
+        load_config(IKConfig, "max_iterations: 0\n")

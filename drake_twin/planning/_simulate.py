@@ -6,8 +6,10 @@ the current arm configuration first, then warm-started from the solutions of the
 of rotation difference), and only then with a few random restarts. Measured on
 cube_in_box seed 0, 128 candidates (one run, load ~8.8 on 2 cores): 8 random
 restarts found 51 reachable in 826 solves, 13.4 s; warm starts from 2 neighbours +
-2 random restarts found 53 in 461 solves, 5.1 s. Candidates are solved in index
-order, so the result is deterministic for a seed.
+2 random restarts found 53 in 461 solves, 5.1 s. Each attempt stops after 100
+SNOPT major iterations (``IKConfig.max_iterations``): the same 52 + 52 reachable on
+cube_in_box and stack_green_on_yellow, IK 15-30 % faster. Candidates are solved in
+index order, so the result is deterministic for a seed.
 
 Rollouts (:func:`roll_out`): the reachable candidates go to the configured
 executor (:mod:`drake_twin.runtime.executors`) in chunks (for progress); each
@@ -39,8 +41,9 @@ def reach_candidates(scene, c: PlaceCandidates, q0: np.ndarray, ik_config, rng: 
 
     plant, ctx = scene.plant, scene.plant_context
     arm = scene.robot.arm_position_indices(plant)
-    single = dataclasses.replace(ik_config, restarts=0)
-    last = dataclasses.replace(ik_config, restarts=restarts)
+    limit = ik_config.max_iterations or 100  # see IKConfig.max_iterations
+    single = dataclasses.replace(ik_config, restarts=0, max_iterations=limit)
+    last = dataclasses.replace(ik_config, restarts=restarts, max_iterations=limit)
     solved_X, solved_q = [], []
     oks, qs = [], []
     for i, X_WG in enumerate(c.X_WG):

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.multibody.inverse_kinematics import InverseKinematics
-from pydrake.solvers import Solve
+from pydrake.solvers import SnoptSolver, SolverOptions, Solve
 
 from drake_twin.errors import ConfigError
 
@@ -32,6 +32,10 @@ class IKConfig:
     min_distance: float = 0.005
     influence_distance: float = 0.05
     restarts: int = 8  # 20/20 random reachable Gen3 Lite targets needed up to 8 tries (tests/test_ik.py)
+    # SNOPT major iterations per attempt (None: SNOPT's default). 100 kept every reachable
+    # place candidate of cube_in_box and stack_green_on_yellow (52 + 52 of 256) and cut
+    # the IK time by 15-30 %: an unreachable target otherwise iterates long before failing
+    max_iterations: int | None = None
 
     def __post_init__(self):
         if self.position_tolerance <= 0 or self.orientation_tolerance <= 0:
@@ -40,6 +44,8 @@ class IKConfig:
             raise ValueError("influence_distance must exceed min_distance")
         if self.restarts < 0:
             raise ValueError("restarts must be >= 0")
+        if self.max_iterations is not None and self.max_iterations < 1:
+            raise ValueError("max_iterations must be >= 1 (or None for the solver's default)")
 
 
 @dataclass(frozen=True)
@@ -76,6 +82,9 @@ def solve_ik(
     X_target = RigidTransform(X_WG_target)
     X_GT_rt = RigidTransform() if X_GT is None else RigidTransform(np.asarray(X_GT, dtype=float))
 
+    options = SolverOptions()
+    if config.max_iterations is not None:
+        options.SetOption(SnoptSolver().solver_id(), "Major iterations limit", int(config.max_iterations))
     best: IKResult | None = None
     for attempt in range(config.restarts + 1):
         ik = InverseKinematics(plant, plant_context, with_joint_limits=True)
@@ -106,7 +115,7 @@ def solve_ik(
             start[arm] = rng.uniform(lo, hi)
         start[fixed] = q_now[fixed]
         prog.AddQuadraticErrorCost(np.eye(len(arm)) * 1e-3, seed[arm], q_var[arm])
-        result = Solve(prog, start)
+        result = Solve(prog, start, options)
         q = result.GetSolution(q_var)
         pos_err, rot_err = _tool_error(plant, plant_context, tool_frame, q, X_target, X_GT_rt)
         plant.SetPositions(plant_context, q_now)
