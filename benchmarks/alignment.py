@@ -242,6 +242,8 @@ HEADER = ["| object | condition | trials | two-stage % | direct % | paper % | MS
 def table_line(name, condition, res, paper) -> str:
     a, b = summary(res["two_stage"]), summary(res["direct"])
     skipped = f" (+{res['skipped']} unseen)" if res.get("skipped") else ""
+    raised = sum("error" in r for r in res["two_stage"])
+    skipped += f" ({raised} raised)" if raised else ""
     return (f"| {name} | {condition} | {a['n']}{skipped} | {_fmt(a['rate'])} | {_fmt(b['rate'])} | {paper} | "
             f"{_fmt(a['mssd'], '.3f')} / {_fmt(b['mssd'], '.3f')} | {_fmt(a['add'] * 1e3)} / {_fmt(a['adds'] * 1e3)} | "
             f"{_fmt(b['add'] * 1e3)} / {_fmt(b['adds'] * 1e3)} | {_fmt(a['rot'])} / {_fmt(b['rot'])} | "
@@ -267,7 +269,7 @@ def plot(rows: list[tuple], path: pathlib.Path) -> pathlib.Path:
     ax.set_xticks(x, [f"{r[0]}\n{r[1]}" for r in rows], fontsize=7)
     ax.set_ylabel("success %")
     ax.set_ylim(0, 105)
-    ax.legend(fontsize=7, loc="lower left")
+    ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=3, frameon=False)
     ax.set_title("Alignment (Table I) with ground truth; YCB meshes CC BY 4.0", fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
