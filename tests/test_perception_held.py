@@ -100,3 +100,30 @@ def test_held_support_height_is_the_lowest_seen_point():
     assert abs(held_support_height(view, mask) - 0.17) < 0.005
     with pytest.raises(PerceptionError, match="differs from the depth image"):
         held_support_height(view, mask[:10])
+
+
+def test_robot_mask_covers_the_base_column_and_the_wrist():
+    from drake_twin.perception.held import BASE_RADIUS, robot_mask_fn
+
+    X_WB = make_transform(None, [0.01, -0.02, 0.0])
+    is_robot = robot_mask_fn(X_WB, X_WG)
+    p_W = np.array([[0.01 + 0.9 * BASE_RADIUS, -0.02, 0.03],  # the base column, just inside its radius
+                    [0.01 + 1.1 * BASE_RADIUS, -0.02, 0.03],  # just outside it
+                    [0.0, 0.0, 0.30],                          # the wrist, 5 cm behind the tool (also over the base)
+                    [0.40, 0.10, 0.05]])                       # an object on the table
+    np.testing.assert_array_equal(is_robot(p_W), [True, False, True, False])
+    wrist_only = robot_mask_fn(make_transform(None, [1.0, 1.0, 0.0]), X_WG)  # base far away: only the wrist counts
+    np.testing.assert_array_equal(wrist_only(p_W), [False, False, True, False])
+    fingers = robot_mask_fn(make_transform(None, [1.0, 1.0, 0.0]), X_WG, exclude_fn=lambda p: p[:, 0] > 0.35)
+    np.testing.assert_array_equal(fingers(p_W), [False, False, True, True])  # exclude_fn's points are the robot's
+
+
+def test_exclude_mask_keeps_table_objects_out():
+    beside = ([0.03, -0.02, 0.0], [0.07, 0.02, 0.16])  # a tall box beside the held one, within held_radius
+    view, label = _view([HELD, beside])
+    with_it = observe_held_object(view, X_WG, table_height=0.0)
+    assert with_it[label == 2].sum() > 20  # without the table objects' mask its top is taken for the held object
+    mask = observe_held_object(view, X_WG, table_height=0.0, exclude_mask=label == 2)
+    assert not mask[label == 2].any() and mask.sum() == with_it[label == 1].sum()  # the held box's pixels unchanged
+    with pytest.raises(PerceptionError, match="exclude_mask shape"):
+        observe_held_object(view, X_WG, table_height=0.0, exclude_mask=np.zeros((2, 2), bool))

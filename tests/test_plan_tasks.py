@@ -5,11 +5,14 @@ loop passes and the world's ground-truth relation holds. One runs through
 :func:`drake_twin.world.trial.run_trial`. Plus the planner's clear errors for a
 target out of reach, an empty interaction region and no reachable rotation.
 
-Seeds: the first seed of each task that succeeds in short mode (yellow_cube_in_white_box
-seed 0 fails: the gripper brushes the green distractor cube, which the planner does
-not model as an obstacle)."""
+Seed 0 throughout. yellow_cube_in_white_box has a green distractor cube next to the
+yellow one: it succeeds only because the planner models segments no task object was
+grounded to as welded obstacles (``PlanConfig.obstacles``); without them the gripper
+brushes the green cube. cutlery_bridge checks the two-support relation."""
 
 from __future__ import annotations
+
+import json
 
 import numpy as np
 import pytest
@@ -30,7 +33,8 @@ def _world_predicates(out) -> dict:
 
 @pytest.mark.parametrize("task, seed, relation", [
     ("stack_green_on_yellow", 0, "stacked(green_cube, yellow_cube)"),
-    ("yellow_cube_in_white_box", 2, "in(yellow_cube, white_box)"),
+    ("yellow_cube_in_white_box", 0, "in(yellow_cube, white_box)"),
+    ("cutlery_bridge", 0, "bridge(cutlery_box, support_box_a, support_box_b)"),
 ])
 def test_task_succeeds_in_the_world(task, seed, relation, tmp_path):
     from drake_twin.world.trial import run_trial
@@ -40,6 +44,11 @@ def test_task_succeeds_in_the_world(task, seed, relation, tmp_path):
     # every stage passed, twin_ok included (twins within 1 cm Chamfer of the true objects)
     assert all(trial.stages.values()), trial.stages
     assert _world_predicates(tmp_path) == {relation: True}
+    if task == "yellow_cube_in_white_box":  # the distractor went into both planning scenes as an obstacle
+        for phase in ("plan_grasp", "plan_place"):
+            twins = json.loads((tmp_path / phase / "twins" / "twins.json").read_text())["data"]
+            assert [k for k, tw in twins.items() if tw["role"] == "obstacle"] == [
+                k for k in twins if k.startswith("obstacle") and k.endswith("_green")] != []
     assert trial.predicted is not None and 0.0 < trial.predicted <= 1.0  # a GP probability of a simulated success
 
 
@@ -123,3 +132,16 @@ def test_no_successful_candidate_and_empty_region_errors():
     box = np.array([[x, y, z] for x in (0.0, 0.1) for y in (0.0, 0.1) for z in (0.0, 0.1)])
     with pytest.raises(PlanningError, match="touch or overlap"):
         interaction_region("in_gap", [TargetGeometry(box, None, "a"), TargetGeometry(box + [0.08, 0, 0], None, "b")])
+
+
+def test_ungrounded_segments_become_welded_obstacles():
+    from types import SimpleNamespace
+
+    from drake_twin.planning.observe import _obstacles
+
+    mask = np.zeros((4, 4), np.uint8)
+    segments = [SimpleNamespace(id=i, mask=mask, descriptors=SimpleNamespace(colour=c))
+                for i, c in enumerate(("yellow", "white", "green"))]
+    obstacles = _obstacles(segments, {0, 1})  # the cube and the box are the task's
+    assert [(o.key, o.role, o.label) for o in obstacles] == [("obstacle2_green", "obstacle", "green object")]
+    assert obstacles[0].mask.dtype == bool

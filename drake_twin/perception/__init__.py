@@ -47,7 +47,8 @@ from drake_twin.perception.segment import (
 )
 
 # grounding, grasps, grasp check, the perceive pipeline (heavy imports stay inside functions)
-from drake_twin.perception.held import HELD_RADIUS, MIN_HELD_POINTS, observe_held_object, wrist_capsule_fn
+from drake_twin.perception.held import (BASE_RADIUS, HELD_RADIUS, MIN_HELD_POINTS, held_support_height,
+                                        observe_held_object, robot_mask_fn, wrist_capsule_fn)
 from drake_twin.perception.grasp_check import (
     GraspCheck,
     GraspCheckConfig,
@@ -114,9 +115,12 @@ __all__ = [
     "score_refs",
     "write_perception",
     # the held object in the place phase
+    "BASE_RADIUS",
     "HELD_RADIUS",
     "MIN_HELD_POINTS",
+    "held_support_height",
     "observe_held_object",
+    "robot_mask_fn",
     "wrist_capsule_fn",
     # instruction → TaskSpec
     "ORIENTATIONS",

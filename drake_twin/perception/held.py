@@ -23,7 +23,8 @@ import numpy as np
 from drake_twin.geometry import invert, transform_points
 from drake_twin.perception.cloud import PerceptionError, world_cloud
 
-__all__ = ["HELD_RADIUS", "MIN_HELD_POINTS", "wrist_capsule_fn", "observe_held_object", "held_support_height"]
+__all__ = ["HELD_RADIUS", "MIN_HELD_POINTS", "BASE_RADIUS", "wrist_capsule_fn", "robot_mask_fn", "observe_held_object",
+           "held_support_height"]
 
 HELD_RADIUS = 0.12
 """m: points farther than this from the tool frame are not the held object (the
@@ -53,14 +54,46 @@ def wrist_capsule_fn(X_WG: np.ndarray, radius: float = 0.06, length: float = 0.2
     return is_robot
 
 
+BASE_RADIUS = 0.07
+"""m: the robot's base column, as a vertical cylinder about the base frame (the Gen3
+Lite's is ~9 cm across; objects stand >= 0.25 m from it)."""
+
+
+def robot_mask_fn(X_WB: np.ndarray, X_WG: np.ndarray | None = None, *, base_radius: float = BASE_RADIUS,
+                  exclude_fn: Callable[[np.ndarray], np.ndarray] | None = None) -> Callable[[np.ndarray], np.ndarray]:
+    """``is_robot(p_W (N, 3)) -> (N,) bool`` for the segmenter: the robot's base column
+    (within ``base_radius`` m of the vertical through the base frame ``X_WB``'s origin)
+    and, with the tool pose ``X_WG``, the wrist behind the pads
+    (:func:`wrist_capsule_fn`), and the points of ``exclude_fn`` (the gripper's finger
+    and palm boxes: fingers near the table look like an object resting on it). The
+    arm in between hangs above the table, where the segmenter keeps only clusters
+    that rest on it."""
+    p_WB = np.asarray(X_WB, dtype=float)[:3, 3]
+    wrist = None if X_WG is None else wrist_capsule_fn(X_WG)
+
+    def is_robot(p_W):
+        p = np.asarray(p_W, dtype=float).reshape(-1, 3)
+        robot = np.hypot(p[:, 0] - p_WB[0], p[:, 1] - p_WB[1]) < base_radius
+        if wrist is not None:
+            robot |= wrist(p)
+        if exclude_fn is not None:
+            robot |= np.asarray(exclude_fn(p), dtype=bool)
+        return robot
+
+    return is_robot
+
+
 def observe_held_object(view, X_WG: np.ndarray, *, table_height: float,
                         exclude_fn: Callable[[np.ndarray], np.ndarray] | None = None,
+                        exclude_mask: np.ndarray | None = None,
                         held_radius: float = HELD_RADIUS, min_points: int = MIN_HELD_POINTS) -> np.ndarray:
     """``(H, W)`` bool mask of the object held at tool pose ``X_WG (4, 4)`` in ``view``
     (a :class:`drake_twin.episode.CameraView`). Points count when within
     ``held_radius`` m of the tool frame, 1 cm above ``table_height`` (m, world z),
-    not in ``exclude_fn`` (the gripper's boxes) and not in the wrist capsule.
-    Raises PerceptionError when fewer than ``min_points`` remain."""
+    not in ``exclude_fn`` (the gripper's boxes), not in the wrist capsule and not on
+    ``exclude_mask (H, W)`` pixels (the objects resting on the table: the top of a
+    cube beside the tool lies within ``held_radius`` too). Raises PerceptionError when
+    fewer than ``min_points`` remain."""
     X_WG = np.asarray(X_WG, dtype=float)
     if X_WG.shape != (4, 4) or not np.all(np.isfinite(X_WG)):
         raise PerceptionError(f"X_WG must be a finite 4x4 transform, got shape {X_WG.shape}")
@@ -73,6 +106,11 @@ def observe_held_object(view, X_WG: np.ndarray, *, table_height: float,
     if exclude_fn is not None:
         near &= ~np.asarray(exclude_fn(p), dtype=bool)
     near &= ~wrist_capsule_fn(X_WG)(p)
+    if exclude_mask is not None:
+        exclude_mask = np.asarray(exclude_mask, dtype=bool)
+        if exclude_mask.shape != view.depth.shape:
+            raise PerceptionError(f"exclude_mask shape {exclude_mask.shape} differs from the depth image's {view.depth.shape}")
+        near &= ~exclude_mask[cloud.pixels[:, 0], cloud.pixels[:, 1]]
     if near.sum() < min_points:
         raise PerceptionError(f"no held object seen near the gripper ({int(near.sum())} depth points within "
                               f"{held_radius} m of the tool frame, {min_points} needed): is the gripper holding something?")

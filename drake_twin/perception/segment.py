@@ -310,7 +310,10 @@ def segment_scene(view: CameraView, config: SegmenterConfig | None = None, *, rn
         if config.describe:
             segment.descriptors = describe_object(segment.cloud, table.normal_W, table.offset, view.color, m)
     for m in flat_masks:
-        segment = Segment(id=len(segments), mask=m, cloud=cloud.select(m[cloud.pixels[:, 0], cloud.pixels[:, 1]]))
+        flat = cloud.select(m[cloud.pixels[:, 0], cloud.pixels[:, 1]])
+        if robot_mask_fn is not None and len(flat) and np.mean(robot_mask_fn(flat.p_W)) > 0.5:
+            continue  # a dark, low part of the robot (its base), not a flat object
+        segment = Segment(id=len(segments), mask=m, cloud=flat)
         if config.describe and len(segment.cloud) >= 5:
             segment.descriptors = describe_object(segment.cloud, table.normal_W, table.offset, view.color, m)
         segments.append(segment)

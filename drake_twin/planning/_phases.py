@@ -8,7 +8,7 @@ import time
 import numpy as np
 
 from drake_twin.config import to_dict
-from drake_twin.errors import PlanningError
+from drake_twin.errors import DrakeTwinError, PlanningError
 from drake_twin.geometry import invert, pose_from_dict, pose_to_dict, transform_points
 from drake_twin.plan import Alternative, GraspTarget, GripperCommand, JointTrajectory, PlaceTarget, Plan
 from drake_twin.planning.observe import Observed, TaskObject, observe_grasp_phase, observe_place_phase
@@ -67,7 +67,8 @@ class _Phase:
             log.info("perception: reused from the run folder")
         else:
             fn = observe_place_phase if place else observe_grasp_phase
-            obs = fn(self.episode, self.config.perception, self.rng(1))
+            obs = fn(self.episode, self.config.perception, self.rng(1), robot_mask_fn=self.robot_mask(),
+                     obstacles=self.config.obstacles)
             arrays = {o.key: o.mask for o in obs.objects}
             if obs.grasps is not None:
                 arrays.update(grasp_X_WG=obs.grasps["X_WG"], grasp_width=obs.grasps["width"],
@@ -80,6 +81,18 @@ class _Phase:
         self.folder.write_json("taskspec.json", obs.spec.to_dict())
         self.timings["perception_s"] = time.perf_counter() - t
         return obs
+
+    def robot_mask(self):
+        """The robot's base column, wrist and fingers in the view (``p_W -> bool``), kept out of the
+        segments; None without a robot state (nothing known of where the robot is)."""
+        state = self.episode.robot_state
+        if state is None or state.X_WG is None:
+            return None
+        from drake_twin.perception.held import robot_mask_fn
+        from drake_twin.twin.builder import TwinConfig, gripper_exclude_fn
+
+        fingers = gripper_exclude_fn(state.X_WG, state.gripper_width, TwinConfig(), pad=self.robot_config.pad)
+        return robot_mask_fn(self.robot_base(), state.X_WG, exclude_fn=fingers)
 
     # -- twins ----------------------------------------------------------------------------
     def twins(self, obs: Observed, held: bool) -> dict[str, dict]:
@@ -100,7 +113,7 @@ class _Phase:
                     from drake_twin.objects import get_object
 
                     container = get_object(match).is_container
-                kind = self.config.mesh_source
+                kind = "fit" if o.role == "obstacle" else self.config.mesh_source
                 if kind == "auto":
                     kind = "library" if (match is not None and container) else "fit"
                 if kind == "library" and match is None:
@@ -110,10 +123,16 @@ class _Phase:
                                              library={**self.config.twin.mesh_source.library, o.label: match or ""})
                 cfg = dataclasses.replace(self.config.twin, mesh_source=source)
                 state = self.episode.robot_state if (held and o.role == "manipulated") else None
-                twin = build_twin(self.episode.view, o.mask, o.label, cfg, rng=self.rng(10 + i),
-                                  out_dir=self.folder / "twins", name=o.key,
-                                  table_height=obs.table_height if o.support_height is None else o.support_height,
-                                  robot_state=state)
+                try:
+                    twin = build_twin(self.episode.view, o.mask, o.label, cfg, rng=self.rng(10 + i),
+                                      out_dir=self.folder / "twins", name=o.key,
+                                      table_height=obs.table_height if o.support_height is None else o.support_height,
+                                      robot_state=state)
+                except DrakeTwinError as exc:
+                    if o.role != "obstacle":
+                        raise
+                    log.warning("obstacle %s: no twin (%s); left out of the planning scene", o.key, exc)
+                    continue
                 axis = None
                 if twin.source == "library":
                     from drake_twin.objects import get_object
@@ -174,7 +193,7 @@ class _Phase:
 
         t = time.perf_counter()
         specs = tuple(TwinSpec(n, tw["sdf"], pose_from_dict(tw["X_WO"]), manipulated=tw["role"] == "manipulated",
-                               fixed=self.config.weld_targets and tw["role"] != "manipulated")
+                               fixed=tw["role"] == "obstacle" or (self.config.weld_targets and tw["role"] != "manipulated"))
                       for n, tw in twins.items())
         spec = SceneSpec(specs, TableSpec(height=obs.table_height), RobotSpec(self.config.robot, self.robot_base()),
                          self.config.sim)

@@ -49,20 +49,41 @@ def label_of(ref) -> tuple[str, tuple[str, ...]]:
     return " ".join(words), words
 
 
-def observe_grasp_phase(episode, perception_config, rng) -> Observed:
+def _obstacles(segments, used: set[int]) -> list[TaskObject]:
+    """The segments no task object was grounded to, as ``obstacle`` objects: the
+    planning scene holds them (welded, fitted twins) so trajectories avoid them."""
+    out = []
+    for s in segments:
+        if s.id in used:
+            continue
+        colour = s.descriptors.colour if s.descriptors is not None else "unknown"
+        out.append(TaskObject(f"obstacle{s.id}_{colour}", "obstacle", f"{colour} object", s.mask.astype(bool),
+                              (colour, "object")))
+    return out
+
+
+def observe_grasp_phase(episode, perception_config, rng, *, robot_mask_fn=None, obstacles: bool = True) -> Observed:
+    """``robot_mask_fn(p_W) -> bool``: the robot's points, kept out of the segments
+    (:func:`drake_twin.perception.held.robot_mask_fn`); ``obstacles``: the other
+    segments become ``obstacle`` objects."""
     from drake_twin.perception.pipeline import perceive
 
-    p = perceive(episode, config=perception_config, rng=rng)
+    p = perceive(episode, config=perception_config, rng=rng, robot_mask_fn=robot_mask_fn)
     objects = []
     for o in p.grounding.objects:
         label, words = label_of(o.ref)
         objects.append(TaskObject(o.key, o.role, label, o.segment.mask.astype(bool), words))
+    if obstacles:
+        objects += _obstacles(p.segmentation.segments, {o.segment.id for o in p.grounding.objects})
     g = p.grasps
     grasps = {"X_WG": np.asarray(g.X_WG), "width": np.asarray(g.width), "score": np.asarray(g.score)}
     return Observed(p.spec, objects, float(-p.segmentation.table.offset), grasps)
 
 
-def observe_place_phase(episode, perception_config, rng, *, held_radius: float = 0.12) -> Observed:
+def observe_place_phase(episode, perception_config, rng, *, held_radius: float = 0.12, robot_mask_fn=None,
+                        obstacles: bool = True) -> Observed:
+    """``robot_mask_fn``, ``obstacles``: as for :func:`observe_grasp_phase` (default mask:
+    the wrist alone)."""
     from scipy.optimize import linear_sum_assignment
 
     from drake_twin.perception.grounding import score_refs
@@ -75,7 +96,8 @@ def observe_place_phase(episode, perception_config, rng, *, held_radius: float =
         raise PlanningError("the place phase needs robot_state.yaml with X_WG (the held object is found near the tool)")
     spec = parse_instruction(episode.instruction)
     X_WG = np.asarray(state.X_WG, dtype=float)
-    seg = segment_scene(episode.view, perception_config.segmenter, rng=rng, robot_mask_fn=wrist_capsule_fn(X_WG))
+    seg = segment_scene(episode.view, perception_config.segmenter, rng=rng,
+                        robot_mask_fn=robot_mask_fn or wrist_capsule_fn(X_WG))
     scores = score_refs(list(spec.targets), seg.segments, X_WC=episode.camera.X_WC, config=perception_config.grounding)
     if np.any(scores.max(axis=1) <= 0):
         bad = [spec.targets[i].describe() for i in np.flatnonzero(scores.max(axis=1) <= 0)]
@@ -87,6 +109,8 @@ def observe_place_phase(episode, perception_config, rng, *, held_radius: float =
         label, words = label_of(spec.targets[r])
         key = f"target{r}_{'_'.join(words[-1:])}"
         objects.append(TaskObject(key, "target", label, seg.segments[c].mask.astype(bool), words))
+    if obstacles:
+        objects += _obstacles(seg.segments, {seg.segments[c].id for c in cols})
 
     # the held object (image work: drake_twin.perception.held)
     from drake_twin.perception.cloud import PerceptionError
@@ -94,8 +118,12 @@ def observe_place_phase(episode, perception_config, rng, *, held_radius: float =
     from drake_twin.twin.builder import TwinConfig, gripper_exclude_fn
 
     try:
+        on_table = np.zeros(episode.depth.shape, bool)
+        for s in seg.segments:
+            on_table |= s.mask
         mask = observe_held_object(episode.view, X_WG, table_height=float(-seg.table.offset), held_radius=held_radius,
-                                   exclude_fn=gripper_exclude_fn(X_WG, state.gripper_width, TwinConfig()))
+                                   exclude_fn=gripper_exclude_fn(X_WG, state.gripper_width, TwinConfig()),
+                                   exclude_mask=on_table)
     except PerceptionError as exc:
         raise PlanningError(str(exc)) from None
     label, words = label_of(spec.manipulated)

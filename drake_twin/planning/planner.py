@@ -63,6 +63,8 @@ class PlanConfig:
     (``phase: auto``). ``max_grasps``: grasps tried in rank order. ``top_k``:
     alternatives kept in the plan. ``weld_targets``: targets are welded in rollouts
     (light thin-walled containers need 1 ms steps to settle as free bodies).
+    ``obstacles``: the segments no task object was grounded to go into the planning
+    scene as welded fitted twins, so trajectories avoid them.
     ``vlm``: the OpenAI-compatible server the ``vlm`` / ``both`` judges ask (None:
     no VLM; ``plan(vlm=...)`` may pass a client instead).
     ``executor``: where the candidate rollouts run (serial, a process pool, Ray);
@@ -86,6 +88,7 @@ class PlanConfig:
     top_k: int = 5
     executor: ExecutorConfig = field(default_factory=ExecutorConfig)
     vlm: VLMConfig | None = None
+    obstacles: bool = True
 
     def __post_init__(self):
         if self.max_grasps < 1 or self.top_k < 0:
