@@ -136,3 +136,25 @@ def test_ik_iteration_limit():
     assert result.success and result.position_error <= 1e-3  # the configured Euclidean tolerance (1 mm)
     with pytest.raises(ConfigError, match="max_iterations must be >= 1"):
         load_config(IKConfig, "max_iterations: 0\n")
+
+
+def _diverges_left(outcome) -> float:
+    """Module-level judge standing in for a diverging solve: raises for a release left of x = 0.4 m."""
+    if outcome.X_WO_start["cube"][0, 3] < 0.4:
+        raise RuntimeError("non-finite value on a pose input port")
+    return 1.0
+
+
+def test_a_diverged_rollout_does_not_stop_the_batch(tmp_path):
+    from drake_twin.geometry import make_transform
+    from drake_twin.runtime.executors import ExecutorConfig, make_executor
+    from drake_twin.sim.rollout import Candidate
+    from sim_twins import SUPPORT, cube_on_box_spec
+
+    spec = cube_on_box_spec(tmp_path)
+    cands = [Candidate(make_transform(p=[x, 0.0, SUPPORT[2] + 0.02])) for x in (0.38, 0.41)]
+    with make_executor(spec, ExecutorConfig(kind="serial")) as ex:
+        first, second = ex.run(cands, seed=0, judge=_diverges_left, indices=[5, 9])
+    assert (first.index, second.index) == (5, 9)  # the given indices, in order
+    assert first.outcomes == [] and "non-finite" in first.extra["diverged"]
+    assert second.label == 1.0 and len(second.outcomes) == 1  # exact: one judged nominal rollout
