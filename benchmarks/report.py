@@ -75,10 +75,10 @@ def stage_counts(trials: Iterable[dict]) -> dict[str, dict[str, int]]:
 
 def failure_matrix(trials: Iterable[dict]) -> tuple[list[str], list[str], np.ndarray]:
     """``(tasks, stages, counts)``: counts[i, j] = failed trials of task i whose
-    ``failed_stage`` is stage j; a last column counts failed trials whose twins were off
+    ``failed_stage`` is stage j (``error``: the trial crashed); a last column counts failed trials whose twins were off
     (``twin_ok`` False) whatever stage failed."""
     by_task = _by_task(trials)
-    columns = list(STAGES) + ["twin off (any failure)"]
+    columns = list(STAGES) + ["error", "twin off (any failure)"]  # error: the trial crashed
     counts = np.zeros((len(by_task), len(columns)), dtype=int)
     for i, ts in enumerate(by_task.values()):
         for t in ts:

@@ -46,11 +46,18 @@ def _trial(task: str, seed: int, fail_at: str | None, *, twin_ok: bool = True, c
 
 
 def _synthetic() -> list[dict]:
-    # banana: 3 of 4 succeed (75 %); lemon: 1 of 2 (grasp not planned once, the held twin off); stack: 0 of 1
+    # banana: 3 of 4 succeed (75 %); lemon: 1 of 2 (grasp not planned once, the held twin off);
+    # stack: 0 of 2 (one judged no success in simulation, one crashed)
     return [_trial("banana_in_basket", 0, None), _trial("banana_in_basket", 1, None),
             _trial("banana_in_basket", 2, None), _trial("banana_in_basket", 3, "executed", twin_ok=False, chamfer=0.02),
             _trial("lemon_in_white_cup", 0, "grasp_planned"), _trial("lemon_in_white_cup", 1, None),
-            _trial("stack_green_on_yellow", 0, "sim_success")]
+            _trial("stack_green_on_yellow", 0, "sim_success"), _crashed("stack_green_on_yellow", 1)]
+
+
+def _crashed(task: str, seed: int) -> dict:
+    """A trial whose worker crashed (benchmarks/_trial_worker.py): no stage reached."""
+    return TrialResult(task, seed, False, {s: None for s in STAGES}, "error", "RuntimeError: boom",
+                       {"trial_s": 1.0}).to_dict()
 
 
 def test_success_table_counts_and_paper_figures():
@@ -67,7 +74,7 @@ def test_success_table_counts_and_paper_figures():
 
 def test_stage_counts_follow_the_trials():
     counts = report.stage_counts(_synthetic())
-    # 7 trials perceive; 1 lemon trial stops at grasp_planned, so 6 reach grasp_executed
+    # 7 trials perceive (the crashed one reaches no stage); 1 lemon trial stops at grasp_planned, so 6 reach grasp_executed
     assert counts["perceived"] == {"reached": 7, "passed": 7, "failed": 0}
     assert counts["grasp_planned"] == {"reached": 7, "passed": 6, "failed": 1}
     assert counts["grasp_executed"]["reached"] == 6
@@ -78,11 +85,12 @@ def test_stage_counts_follow_the_trials():
 
 def test_failure_matrix_has_one_count_per_failed_trial():
     tasks, columns, m = report.failure_matrix(_synthetic())
-    assert int(m[:, :-1].sum()) == 3  # 3 failed trials, one stage each
+    assert int(m[:, :-1].sum()) == 4  # 4 failed trials, one stage each  # 3 failed trials, one stage each
     assert m[tasks.index("banana_in_basket"), columns.index("executed")] == 1
     assert m[tasks.index("banana_in_basket"), -1] == 1  # its twin was off
     assert m[tasks.index("lemon_in_white_cup"), columns.index("grasp_planned")] == 1
     assert m[tasks.index("stack_green_on_yellow"), columns.index("sim_success")] == 1
+    assert m[tasks.index("stack_green_on_yellow"), columns.index("error")] == 1
 
 
 def test_build_report_writes_every_file_with_the_numbers(tmp_path):
@@ -93,7 +101,7 @@ def test_build_report_writes_every_file_with_the_numbers(tmp_path):
     for png in ("flow.png", "failures.png"):
         assert (tmp_path / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     data = json.loads((tmp_path / "table.json").read_text())
-    assert data["total"] == {"trials": 7, "successes": 4, "rate": pytest.approx(57.1, abs=0.05)}  # 4/7, 0.1 % rounding
+    assert data["total"] == {"trials": 8, "successes": 4, "rate": pytest.approx(50.0, abs=0.05)}  # 4/8, 0.1 % rounding
     assert summary["failure_matrix"]["counts"] == data["failure_matrix"]["counts"]
     table = (tmp_path / "table.md").read_text()
     assert "| banana_in_basket | 4 | 3 | 75 | 83.3 | no |" in table
