@@ -94,7 +94,10 @@ def test_finger_through_neighbouring_box_is_rejected():
     width = np.array([0.04 + 2 * g.open_clearance])
     assert points_in_gripper(X[None], width, neighbour, g)[0] > 20  # the finger box holds many neighbour points
     assert points_in_gripper(X[None], width, cube, g)[0] == 0  # the cube itself lies between the pads
-    grasps = sample_antipodal_grasps(cube, np.vstack([cube, neighbour]), GraspConfig(num_samples=200), rng=rng, table=TABLE)
+    # Depth offsets up to 1 cm: with the centre raised 2 cm a
+    # y-closing grasp on the cube's top edge does clear the 4 cm neighbour, legitimately.
+    grasps = sample_antipodal_grasps(cube, np.vstack([cube, neighbour]),
+                                     GraspConfig(num_samples=200, depth_offsets=(0.0, 0.01)), rng=rng, table=TABLE)
     closing = np.abs(grasps.X_WG[:, :3, 1])
     # No surviving grasp closes along y (the neighbour's side) - 0.9 = within 26 deg.
     assert len(grasps) > 0 and not np.any(closing[:, 1] > 0.9)
@@ -138,3 +141,45 @@ def test_instance_filter_bad_input():
         instance_filter(grasps, np.zeros((1, 3)), tau=-0.01)
     with pytest.raises(Exception, match="object cloud is empty"):
         instance_filter(grasps, np.zeros((0, 3)), tau=0.01)
+
+
+# ------------------------------------------------- single view of a lying cup
+
+
+def lying_cup_view(rng, p_cam, centre=(0.32, -0.06), r=0.034, length=0.085, n=4000):
+    """The surface points of an open cylinder (the blue cup's mean radius and height) lying
+    on the table, axis along world y at height r, closed end at -y, that face ``p_cam``:
+    a single view, as the world's camera sees the blue-cup scenarios. Also the full
+    outer surface (both sides), the ground truth for collisions."""
+    th, s = rng.uniform(0, 2 * np.pi, n), rng.uniform(-length / 2, length / 2, n)
+    p = np.column_stack([centre[0] + r * np.cos(th), centre[1] + s, r + r * np.sin(th)])
+    normal = np.column_stack([np.cos(th), np.zeros(n), np.sin(th)])
+    rr, ph = np.sqrt(rng.uniform(0, 1, n // 4)) * r, rng.uniform(0, 2 * np.pi, n // 4)
+    disc = np.column_stack([centre[0] + rr * np.cos(ph), np.full(n // 4, centre[1] - length / 2), r + rr * np.sin(ph)])
+    p, normal = np.vstack([p, disc]), np.vstack([normal, np.tile([0, -1.0, 0], (n // 4, 1))])
+    seen = (np.einsum("ij,ij->i", normal, p_cam - p) > 0) & (p[:, 2] > 0.002)
+    return p[seen], p[: n]
+
+
+def test_a_single_view_of_a_lying_cup_gives_collision_free_grasps_across_it():
+    rng = np.random.default_rng(0)
+    p_cam = np.array([0.98, 0.0, 0.37])  # the world camera of the blue-cup scenarios
+    seen, full = lying_cup_view(rng, p_cam)
+    config = GraspConfig()
+    grasps = sample_antipodal_grasps(seen, seen, config, rng=rng, p_WCamera=p_cam,
+                                     centre_W=np.array([0.32, -0.06, 0.034]), table=TABLE)
+    g = config.gripper
+    # Measured 490-563 over seeds 0-2 (45-54 with the former depth offsets 0, 0.01 m,
+    # where the palm hits the cup's top): 300 leaves a margin for the sampler's randomness.
+    assert len(grasps) >= 300
+    assert np.all(grasps.width <= g.max_width - 2 * g.open_clearance + 1e-9)  # 1e-9: the sampler's own slack
+    # Across the diameter (68 mm): the pairs are within 5 mm of it (the friction cone
+    # admits chords a little off the axis; 5 mm = 1 - cos(20 deg) of the diameter, rounded up).
+    assert np.all(np.abs(grasps.width - 0.068) <= 0.005)
+    # The far side is never seen: mirror completion supplies the partners and the
+    # obstacle points. Against the full true surface, measured 95 % of the grasps keep
+    # within the noise allowance; 90 % is the margin.
+    hits = points_in_gripper(grasps.X_WG, np.minimum(grasps.width + 2 * g.open_clearance, g.max_width), full, g)
+    assert np.mean(hits <= config.max_collision_points) >= 0.9
+    # A grasp whose centre moved up towards the cup's top passes the paper's instance filter.
+    assert len(instance_filter(grasps, seen, 0.015)) >= 1

@@ -86,7 +86,14 @@ class GraspConfig:
     mirror_completion: bool = True
     approach_angles_deg: tuple[float, ...] = (0.0, -30.0, 30.0, -60.0, 60.0)
     max_approach_from_vertical_deg: float = 95.0
-    depth_offsets: tuple[float, ...] = (0.0, 0.01)
+    # Grasp centre moved back along -z by these metres. 0.02 (within the Kinova pads'
+    # 44 mm depth / 2, models/kinova_gen3_lite/robot.yaml; 2.5 mm past this default
+    # geometry's conservative 35 mm pads, which measured too few grasps) is for objects about as
+    # wide as the pads are deep: a cylinder lying on its side (the blue cup, r ~ 34 mm)
+    # held across its diameter from above has its top r - pad_depth / 2 ~ 17 mm above the
+    # pads' middle, inside the palm box, unless the centre moves up towards the top; such a
+    # centre is also the only one within the instance filter's tau of the (top) surface.
+    depth_offsets: tuple[float, ...] = (0.0, 0.01, 0.02)
     max_collision_points: int = 2  # noise tolerance: this many scene points may lie in the boxes
     clearance_margin: float = 0.01
     scene_radius: float = 0.15  # scene points farther than this from the object are not checked
