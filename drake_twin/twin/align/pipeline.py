@@ -87,9 +87,11 @@ def _refine(renderer: MeshRenderer, crop_hi, p_WP: np.ndarray, X_WO: np.ndarray,
         scale *= k
         p_model, _ = _model_partial(renderer, crop_hi, X_WO, scale, radius_O)
         candidates = register(p_model, p_WP, config, rng, voxel=voxel, use_ransac=ransac and round_ == 0)
-        best_score = -np.inf
+        best_score, X_best = -np.inf, X_WO
         for candidate in candidates:
             X_candidate = candidate.T_W @ X_WO
+            if (invert(crop_hi.X_WV) @ X_candidate)[2, 3] + 3 * scale * radius_O <= 1e-3:
+                continue  # a registration outlier that puts the object behind the camera: nothing to render
             _, depth = _model_partial(renderer, crop_hi, X_candidate, scale, radius_O)
             candidate_score = score_depth(depth, crop_hi, config)
             if candidate_score > best_score:
