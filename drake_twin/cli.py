@@ -131,7 +131,8 @@ def _cmd_plan(args) -> int:
                 raise ConfigError("--instruction is empty: give a sentence, e.g. \"put the banana into the basket\"")
             episode = dataclasses.replace(episode, instruction=args.instruction.strip())
         with _progress_to_stderr():
-            result = plan(episode, config, out_dir=args.out, seed=args.seed, phase=args.phase)
+            result = plan(episode, config, out_dir=args.out, seed=args.seed, phase=args.phase,
+                          previous_run=args.previous)
     except DrakeTwinError as exc:
         if not args.json:
             raise
@@ -239,6 +240,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="default: the config's (auto: place when the gripper holds something)")
     pl.add_argument("--seed", type=int, default=None, metavar="N", help="overrides the config's random_seed")
     pl.add_argument("--json", action="store_true", help="print one machine-readable JSON object on stdout")
+    pl.add_argument("--previous", type=pathlib.Path, default=None, metavar="RUN_DIR",
+                    help="the grasp phase's run folder: the place phase predicts the held twin from its grasp "
+                         "and reuses its target twins")
     pl.set_defaults(func=_cmd_plan)
 
     world = sub.add_parser("world", help="the simulated reality: render Episodes, execute plans")

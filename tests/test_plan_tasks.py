@@ -35,6 +35,8 @@ def _world_predicates(out) -> dict:
     ("stack_green_on_yellow", 0, "stacked(green_cube, yellow_cube)"),
     ("yellow_cube_in_white_box", 0, "in(yellow_cube, white_box)"),
     ("cutlery_bridge", 0, "bridge(cutlery_box, support_box_a, support_box_b)"),
+    # the held cup's twin comes from the grasp-phase prior; re-aligned from the occluded view it came out flipped
+    ("blue_cup_upright_on_wooden_box", 0, ("on(blue_cup, wooden_box)", "upright(blue_cup)")),
 ])
 def test_task_succeeds_in_the_world(task, seed, relation, tmp_path):
     from drake_twin.world.trial import run_trial
@@ -43,7 +45,8 @@ def test_task_succeeds_in_the_world(task, seed, relation, tmp_path):
     assert trial.success, (trial.failed_stage, trial.reason)
     # every stage passed, twin_ok included (twins within 1 cm Chamfer of the true objects)
     assert all(trial.stages.values()), trial.stages
-    assert _world_predicates(tmp_path) == {relation: True}
+    relations = relation if isinstance(relation, tuple) else (relation,)
+    assert _world_predicates(tmp_path) == {r: True for r in relations}
     if task == "yellow_cube_in_white_box":  # the distractor went into both planning scenes as an obstacle
         for phase in ("plan_grasp", "plan_place"):
             twins = json.loads((tmp_path / phase / "twins" / "twins.json").read_text())["data"]

@@ -47,6 +47,7 @@ __all__ = [
 from drake_twin.planning.candidates import CandidateConfig, PlaceCandidates, check_reachability, sample_place_candidates
 from drake_twin.planning.judges import BothJudge, GeometricJudge, JudgeConfig, TwinGeometry, VLMJudge, make_judge
 from drake_twin.planning.planner import PlanConfig, decide_phase, plan
+from drake_twin.planning.prior import GraspPrior, load_grasp_prior, predict_X_GO, refine_held_pose
 from drake_twin.planning.taskmap import ORIENTATION_PREDICATES, RELATION_PREDICATES, success_condition
 from drake_twin.planning.trajectory import SceneChecker, Segment, TrajectoryConfig, solve_waypoints
 
@@ -54,6 +55,7 @@ __all__ += [
     "CandidateConfig", "PlaceCandidates", "check_reachability", "sample_place_candidates",
     "BothJudge", "GeometricJudge", "JudgeConfig", "TwinGeometry", "VLMJudge", "make_judge",
     "PlanConfig", "decide_phase", "plan",
+    "GraspPrior", "load_grasp_prior", "predict_X_GO", "refine_held_pose",
     "ORIENTATION_PREDICATES", "RELATION_PREDICATES", "success_condition",
     "SceneChecker", "Segment", "TrajectoryConfig", "solve_waypoints",
 ]

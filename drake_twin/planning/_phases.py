@@ -34,8 +34,9 @@ def _poses(data):
 
 
 class _Phase:
-    def __init__(self, episode, config, run, key, *, vlm=None):
+    def __init__(self, episode, config, run, key, *, vlm=None, prior=None):
         self.episode, self.config, self.folder, self.key, self.vlm = episode, config, run, key, vlm
+        self.prior = prior  # a drake_twin.planning.prior.GraspPrior (place phase only) or None
         self.timings: dict[str, float] = {}
         from drake_twin.sim.robot import load_robot_config
 
@@ -143,7 +144,7 @@ class _Phase:
                                  "mesh": str(twin.mesh_path), "X_WO": pose_to_dict(twin.X_WO),
                                  "X_GO": None if twin.X_GO is None else pose_to_dict(twin.X_GO),
                                  "source": twin.source, "kind": twin.kind, "mass": twin.mass,
-                                 "material": twin.material, "opening_axis_O": axis}
+                                 "material": twin.material, "opening_axis_O": axis, "from": "rebuilt"}
                 log.info("twin %s (%r): %s mesh (%s), %s, %.3f kg", o.key, o.label, twin.source, twin.kind,
                          twin.material, twin.mass)
             self.folder.store("twins/twins.json", key, cached)
@@ -300,7 +301,7 @@ class PlacePhase(_Phase):
         from drake_twin.planning.taskmap import success_condition
 
         obs = self.observe(place=True)
-        twins = self.twins(obs, held=True)
+        twins = self.twins(obs, held=True) if self.prior is None else self.prior_twins(obs)
         manip = next(n for n, tw in twins.items() if tw["role"] == "manipulated")
         targets = [n for n, tw in twins.items() if tw["role"] == "target"]
         if twins[manip]["X_GO"] is None:
@@ -321,6 +322,64 @@ class PlacePhase(_Phase):
         scene = self.scene(twins, obs)
         cands = self.candidates(scene, region, geometry[manip].points_O, X_GO, judge)
         return self.choose(scene, cands, twins, manip, X_GO, condition)
+
+    def prior_twins(self, obs: Observed) -> dict[str, dict]:
+        """The grasp phase's twins: targets and obstacles as they were, the held one at
+        ``X_WG_now @ X_GO`` with ``X_GO`` predicted from the grasp and refined locally
+        (:mod:`drake_twin.planning.prior`)."""
+        import trimesh
+
+        from drake_twin.perception import world_cloud
+        from drake_twin.planning.prior import PRIOR_SOURCE, predict_X_GO, prior_X_WO, refine_held_pose
+        from drake_twin.twin.builder import gripper_exclude_fn
+
+        t = time.perf_counter()
+        key = self.key + ":twins"
+        cached = self.folder.cached("twins/twins.json", key)
+        if cached is not None:
+            log.info("twins: reused from the run folder (%s)", ", ".join(f"{k}: {v.get('from')}" for k, v in cached.items()))
+            self.timings["twins_s"] = time.perf_counter() - t
+            return cached
+        state, prior = self.episode.robot_state, self.prior
+        if state is None or state.X_WG is None:
+            raise PlanningError("the place phase with a grasp-phase prior needs the Episode's robot_state X_WG")
+        held = prior.plan.grasp.object
+        X_GO_pred = predict_X_GO(prior.plan.grasp.X_WG, prior_X_WO(prior))
+        X_WG = np.asarray(state.X_WG, float)
+        twin = dict(prior.twins[held])
+        mesh = trimesh.load(twin["mesh"], force="mesh")
+        p_O = np.asarray(trimesh.sample.sample_surface(mesh, 3000, seed=self.rng(30))[0])
+        seen = next((o for o in obs.objects if o.role == "manipulated"), None)
+        p_W = np.zeros((0, 3))
+        if seen is not None:
+            p_W = world_cloud(self.episode.view, seen.mask, with_colors=False).p_W
+            table = obs.table_height if seen.support_height is None else seen.support_height
+            fingers = gripper_exclude_fn(X_WG, state.gripper_width, self.config.twin, pad=self.robot_config.pad)
+            p_W = p_W[(p_W[:, 2] - table > self.config.twin.table_clearance) & ~np.asarray(fingers(p_W), bool).reshape(-1)]
+        X_WO, info = refine_held_pose(p_O, p_W, X_WG @ X_GO_pred, rng=self.rng(31))
+        log.info("twin %s: from the grasp-phase prior, X_GO = inv(X_WG_grasp) @ X_WO; local refinement %s (%s)",
+                 held, "accepted" if info["accepted"] else "refused, prediction kept",
+                 info.get("why") or f"moved {info['moved_m'] * 1000:.1f} mm / {info['turned_deg']:.1f} deg")
+        twin.update(X_WO=pose_to_dict(X_WO), X_GO=pose_to_dict(invert(X_WG) @ X_WO), X_GO_predicted=pose_to_dict(X_GO_pred),
+                    refinement=info, **{"from": PRIOR_SOURCE})
+        twins = {held: twin}
+        for name, tw in prior.twins.items():
+            if name != held:
+                twins[name] = {**tw, "from": PRIOR_SOURCE}
+                log.info("twin %s (%s): reused from the grasp phase (%s)", name, tw["role"], prior.path)
+        # a container's end-to-end flip is a tie of the aligner's hypotheses (its seen side fits
+        # both): a grasp-phase target opening downwards is rebuilt from this view instead
+        flipped = [n for n, tw in twins.items() if tw["role"] == "target" and tw.get("opening_axis_O") is not None
+                   and (pose_from_dict(tw["X_WO"])[:3, :3] @ np.asarray(tw["opening_axis_O"]))[2] < -0.5]
+        if flipped:
+            rebuilt = self.twins(obs, held=True)
+            for n in flipped:
+                if n in rebuilt:
+                    log.warning("twin %s: the grasp-phase twin opens downwards (a flipped alignment?); rebuilt", n)
+                    twins[n] = rebuilt[n]
+        self.folder.store("twins/twins.json", key, twins)
+        self.timings["twins_s"] = time.perf_counter() - t
+        return twins
 
     def candidates(self, scene, region, points_O, X_GO, judge) -> dict:
         from drake_twin.planning._simulate import make_rollout_executor, reach_candidates, roll_out

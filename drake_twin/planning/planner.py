@@ -110,13 +110,17 @@ def decide_phase(episode: Episode, config: PlanConfig, phase: str | None = None)
 
 
 def plan(episode: Episode | str | pathlib.Path, config: PlanConfig | None = None, *, out_dir: str | pathlib.Path,
-         seed: int | None = None, phase: str | None = None, vlm=None, review_html: bool = True) -> Plan:
+         seed: int | None = None, phase: str | None = None, vlm=None, review_html: bool = True,
+         previous_run: str | pathlib.Path | None = None) -> Plan:
     """Plan one phase for ``episode`` and write the run folder ``out_dir``.
     ``seed`` overrides ``config.random_seed``; ``vlm``: anything with
     ``ask(prompt, images, *, schema)`` for the ``vlm`` / ``both`` judges (default: an
     :class:`drake_twin.vlm.OpenAIChatClient` on ``config.vlm`` when the judge needs
     one); ``review_html`` also writes ``review.html`` (Meshcat,
-    :func:`drake_twin.viz.write_review_html`, ~1-2 s). Progress of the long stages is
+    :func:`drake_twin.viz.write_review_html`, ~1-2 s). ``previous_run``: the grasp
+    phase's run folder, a prior for the place phase (:mod:`drake_twin.planning.prior`:
+    the held twin predicted from the grasp and refined locally, the targets reused;
+    its hash joins the cache key); ignored by the grasp phase. Progress of the long stages is
     logged on ``drake_twin.planning.progress`` (``candidates 40/128``). Raises
     PlanningError when nothing is feasible."""
     from drake_twin.planning import _phases
@@ -137,6 +141,15 @@ def plan(episode: Episode | str | pathlib.Path, config: PlanConfig | None = None
         inputs = {"episode": str(episode.path) if episode.path else None,
                   "files": hash_folder(episode.path) if episode.path else {}, "seed": config.random_seed,
                   "phase": chosen, "instruction": episode.instruction}
+        prior = None
+        if previous_run is not None and chosen == "place":
+            from drake_twin.planning.prior import load_grasp_prior
+
+            prior = load_grasp_prior(previous_run)
+            inputs["previous_run"] = {"path": str(prior.path), "sha256": prior.sha256}
+            log.info("plan: grasp-phase prior %s (sha %s)", prior.path, prior.sha256[:12])
+        elif previous_run is not None:
+            log.info("plan: previous run %s ignored by the grasp phase", previous_run)
         config_dict = to_dict(config)
         run.write_yaml("config.yaml", config_dict)
         run.write_json("inputs.json", inputs)
@@ -144,7 +157,7 @@ def plan(episode: Episode | str | pathlib.Path, config: PlanConfig | None = None
         key = stage_key(inputs, {k: v for k, v in config_dict.items() if k != "executor"})
         log.info("plan: %s phase for %s (seed %d, key %s)", chosen, inputs["episode"], config.random_seed, key[:12])
         runner = _phases.GraspPhase if chosen == "grasp" else _phases.PlacePhase
-        result = runner(episode, config, run, key, vlm=vlm).run()
+        result = runner(episode, config, run, key, vlm=vlm, prior=prior).run()
         result.metadata.setdefault("timings", {})["total_s"] = round(time.perf_counter() - start, 3)
         save_plan(result, run / "plan.json")
         log.info("plan: %s plan written to %s in %.1f s", chosen, run / "plan.json", time.perf_counter() - start)

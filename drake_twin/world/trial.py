@@ -135,7 +135,9 @@ def run_trial(scenario, seed: int, out_dir: str | pathlib.Path, planner_config=N
         t = time.perf_counter()
         error = None
         try:
-            result = plan(episode, config, out_dir=run_dir, seed=seed, phase=phase, review_html=review_html)
+            previous = out / "plan_grasp" if phase == "place" else None  # the grasp run folder is the place prior
+            result = plan(episode, config, out_dir=run_dir, seed=seed, phase=phase, review_html=review_html,
+                          previous_run=previous)
         except DrakeTwinError as exc:
             result, error, reason = None, exc, f"{phase} planning ({type(exc).__name__}): {exc}"
         timings[f"{phase}_plan_s"] = time.perf_counter() - t
