@@ -5,7 +5,6 @@ X_GO (``world_session``'s held pose after the grasp execution). Bad priors are c
 
 from __future__ import annotations
 
-import itertools
 import json
 
 import numpy as np
@@ -15,20 +14,9 @@ from drake_twin.config import load_config
 from drake_twin.errors import PlanningError
 from drake_twin.geometry import invert, pose_from_dict
 from drake_twin.planning import PlanConfig, load_grasp_prior, plan, predict_X_GO
+from drake_twin.twin.bop import symmetry_transforms  # the cube's 24 proper rotations
 
 SHORT = "candidates: {num_candidates: 24}\nmax_grasps: 20\ntop_k: 1\n"
-
-
-def _cube_symmetries() -> list[np.ndarray]:
-    """The 24 proper rotations of a cube (signed axis permutations, det +1)."""
-    out = []
-    for perm in itertools.permutations(range(3)):
-        for signs in itertools.product((1.0, -1.0), repeat=3):
-            R = np.zeros((3, 3))
-            R[range(3), perm] = signs
-            if np.linalg.det(R) > 0:
-                out.append(R)
-    return out
 
 
 def _angle_deg(R: np.ndarray) -> float:
@@ -88,7 +76,7 @@ def test_held_twin_near_the_true_X_GO(loop):
     # 5 mm / 5 deg: a quarter of the 5 cm cube's half-width and well inside the box's clearance;
     # the fitted box's axes are only defined up to the cube's 24 symmetries
     assert np.linalg.norm(X_GO[:3, 3] - X_GO_true[:3, 3]) < 0.005
-    turn = min(_angle_deg(X_GO[:3, :3].T @ X_GO_true[:3, :3] @ S) for S in _cube_symmetries())
+    turn = min(_angle_deg(X_GO[:3, :3].T @ X_GO_true[:3, :3] @ S) for S in symmetry_transforms("cube")[:, :3, :3])
     assert turn < 5.0, turn
 
 

@@ -100,40 +100,21 @@ def wrist_camera_in_tool(world) -> np.ndarray:
 def solve_ik(world, X_WG: np.ndarray, q_seed=None, *, position_tol: float = 1e-3,
              angle_tol: float = 0.01, restarts: int = 4, rng: np.random.Generator | None = None) -> np.ndarray:
     """Arm joint positions (rad, ``arm_joint_names`` order) putting the tool frame at
-    ``X_WG`` within ``position_tol`` m and ``angle_tol`` rad. Other joints stay at their
-    current values. Raises :class:`PlanningError` when no solution is found."""
-    from pydrake.math import RigidTransform, RotationMatrix
-    from pydrake.multibody.inverse_kinematics import InverseKinematics
-    from pydrake.solvers import Solve
+    ``X_WG`` within ``position_tol`` m and ``angle_tol`` rad (``drake_twin.sim.ik``
+    without the collision constraint). Other joints stay at their current values.
+    Raises :class:`PlanningError` when no solution is found."""
+    from drake_twin.sim.ik import IKConfig, solve_ik as solve_tool_ik
 
-    plant = world.plant
-    frame = tool_frame(world)
     names = arm_joint_names(world)
-    idx = [_joint(world, n).position_start() for n in names]
-    q_now = plant.GetPositions(world.plant_context)
-    seed = q_now.copy()
+    idx = np.array([_joint(world, n).position_start() for n in names])
+    seed = world.plant.GetPositions(world.plant_context).copy()
     if q_seed is not None:
         seed[idx] = np.asarray(q_seed, dtype=float)
-    X = RigidTransform(np.asarray(X_WG))
-    lower, upper = plant.GetPositionLowerLimits(), plant.GetPositionUpperLimits()
-    rng = rng or np.random.default_rng(0)
-    for attempt in range(restarts + 1):
-        ik = InverseKinematics(plant, world.plant_context, with_joint_limits=True)
-        q = ik.q()
-        tol = np.full(3, position_tol)
-        ik.AddPositionConstraint(frame, np.zeros(3), plant.world_frame(), X.translation() - tol, X.translation() + tol)
-        ik.AddOrientationConstraint(frame, RotationMatrix(), plant.world_frame(), X.rotation(), angle_tol)
-        prog = ik.get_mutable_prog()
-        fixed = [i for i in range(plant.num_positions()) if i not in idx]
-        for i in fixed:  # only the arm moves
-            prog.AddBoundingBoxConstraint(q_now[i], q_now[i], q[i])
-        prog.AddQuadraticErrorCost(np.eye(len(idx)), seed[idx], q[idx])
-        start = seed.copy()
-        if attempt > 0:
-            lo = np.where(np.isfinite(lower[idx]), lower[idx], -np.pi)
-            hi = np.where(np.isfinite(upper[idx]), upper[idx], np.pi)
-            start[idx] = rng.uniform(lo, hi)
-        result = Solve(prog, start)
-        if result.is_success():
-            return np.asarray(result.GetSolution(q))[idx]
-    raise PlanningError(f"no IK solution for tool pose xyz={np.round(X.translation(), 3).tolist()} after {restarts + 1} tries")
+    config = IKConfig(position_tolerance=position_tol, orientation_tolerance=angle_tol, min_distance=0.0,
+                      restarts=restarts)
+    result = solve_tool_ik(world.plant, world.plant_context, tool_frame(world), np.asarray(X_WG, dtype=float), idx,
+                           config=config, q_seed=seed, rng=rng or np.random.default_rng(0))
+    if not result.success:
+        raise PlanningError(f"no IK solution for tool pose xyz={np.round(np.asarray(X_WG)[:3, 3], 3).tolist()} "
+                            f"after {result.attempts} tries")
+    return result.q_arm
