@@ -102,6 +102,36 @@ def test_trajectory_check_rejects_a_path_through_an_obstacle(loop):
     assert why is not None and "through the obstacle" in why and "robot" in why
 
 
+def test_transfer_goes_over_an_obstacle_through_a_via_point(loop):
+    from drake_twin.episode import load_episode
+    from drake_twin.geometry import make_transform
+    from drake_twin.planning._phases import PlacePhase
+    from drake_twin.planning.observe import Observed
+    from drake_twin.planning.trajectory import SceneChecker
+    from drake_twin.runtime.run_folder import RunFolder
+
+    run = loop["root"] / "run_place"
+    phase = PlacePhase(load_episode(loop["root"] / "ep1"), loop["config"], RunFolder(loop["root"] / "scratch2"), "k")
+    twins = json.loads((run / "twins/twins.json").read_text())["data"]
+    scene = phase.scene(twins, Observed(None, [], 0.0))
+    checker = SceneChecker(scene)
+    q = loop["place"].trajectory.positions
+    q0, q_pre = q[0], q[1]
+    # the free cube twin as an obstacle inside the wrist (6 cm behind the pads) at the middle
+    # of the straight joint-space move
+    X_mid = checker.set_state(0.5 * (q0 + q_pre))
+    checker.set_twin_pose(loop["place"].place.object, X_mid @ make_transform(None, [0.0, 0.0, -0.06]))
+    assert checker.check_segment(Segment(np.vstack([q0, q_pre]), label="straight"), 0.02) is not None
+    vias, why = phase._transfer(scene, checker, q0, q_pre, None, 0)
+    assert why is None and len(vias) >= 1
+    path = Segment(np.vstack([q0, *vias, q_pre]), label="via")
+    assert checker.check_segment(path, 0.02) is None  # the returned route is free at the checker's resolution
+    # the route passes higher than the blocked straight move: >= 5 cm above the obstacle's
+    # height at its first via (the via heights are 10 / 20 cm above an end of the move)
+    z_via = checker.set_state(vias[0])[2, 3]
+    assert z_via > X_mid[2, 3] + 0.05
+
+
 def test_cli_plan_errors(tmp_path, capsys):
     code = main(["plan", str(tmp_path / "missing"), "--out", str(tmp_path / "run")])
     err = capsys.readouterr().err

@@ -12,7 +12,7 @@ from drake_twin.errors import DrakeTwinError, PlanningError
 from drake_twin.geometry import invert, pose_from_dict, pose_to_dict, transform_points
 from drake_twin.plan import Alternative, GraspTarget, GripperCommand, JointTrajectory, PlaceTarget, Plan
 from drake_twin.planning.observe import Observed, TaskObject, observe_grasp_phase, observe_place_phase
-from drake_twin.planning.trajectory import SceneChecker, Segment, backed_off, lifted, solve_waypoints
+from drake_twin.planning.trajectory import SceneChecker, Segment, backed_off, lifted, solve_waypoints, via_sequences
 
 log = logging.getLogger(__name__)
 progress_log = logging.getLogger("drake_twin.planning.progress")
@@ -482,21 +482,23 @@ class PlacePhase(_Phase):
                 continue
             checker.set_twin_pose(manip, X_WO)
             held = (manip, X_GO)
-            segments = [Segment(np.vstack([q0, qs[0]]), held=held, gripper_width=self._width(), label="to pre-place"),
-                        Segment(qs[:steps + 1], held=held, gripper_width=self._width(), label="descent"),
+            segments = [Segment(qs[:steps + 1], held=held, gripper_width=self._width(), label="descent"),
                         Segment(qs[steps:], ignore=frozenset({manip}), label="retreat")]
             why = next((w for w in (checker.check_segment(s, tcfg.joint_step) for s in segments) if w), None)
+            vias = None
+            if why is None:
+                vias, why = self._transfer(scene, checker, q0, qs[0], held, r["index"])
             if why:
                 rejected[r["index"]] = why
                 continue
-            chosen = (r, X_WG, X_WO, [q0, *qs])
+            chosen = (r, X_WG, X_WO, [q0, *vias, *qs])
             break
         self.timings["trajectory_s"] = time.perf_counter() - t
         if chosen is None:
             raise PlanningError(f"no collision-free trajectory for any of the {len(good)} successful candidates: "
                                 f"{dict(list(rejected.items())[:5])}")
         r, X_WG, X_WO, q_path = chosen
-        traj, t_open = self.trajectory(q_path, steps + 1, checker)
+        traj, t_open = self.trajectory(q_path, len(q_path) - steps - 1, checker)
         log.info("place: candidate #%d (%s, label %.2f, P %.3f); %d rejected for the trajectory",
                  r["index"], r["rotation"], r["label"], r.get("probability", float("nan")), len(rejected))
         alts = [a for a in good if a is not r][: self.config.top_k]
@@ -528,6 +530,32 @@ class PlacePhase(_Phase):
             if q_up is not None and q_back is not None:
                 return np.vstack([q_up[::-1], q_place[None], q_back])
         return None
+
+    def _transfer(self, scene, checker, q0, q_pre, held, index: int) -> tuple[list, str | None]:
+        """Via configurations between ``q0`` and pre-place ``q_pre`` (none when the
+        straight joint-space move is free), or why every option collides."""
+        tcfg = self.config.trajectory
+        width = self._width()
+
+        def free(path, label):
+            return checker.check_segment(Segment(np.vstack(path), held=held, gripper_width=width, label=label),
+                                         tcfg.joint_step)
+
+        why = free([q0, q_pre], "to pre-place")
+        if why is None:
+            return [], None
+        X_from = checker.set_state(q0, width, held)
+        X_to = checker.set_state(q_pre, width, held)
+        for k, vias in enumerate(via_sequences(X_from, X_to, tcfg.via_heights)):
+            # solved backwards from pre-place so the last via shares its IK branch
+            q_vias = solve_waypoints(scene, vias[::-1], q_pre, ik_config=self.ik_config(), rng=self.rng(300 + index))
+            if q_vias is None:
+                continue
+            q_vias = list(q_vias[::-1])
+            if free([q0, *q_vias, q_pre], "to pre-place via") is None:
+                log.debug("candidate %d: to pre-place through %d via point(s) (option %d)", index, len(q_vias), k)
+                return q_vias, None
+        return [], why
 
     def _width(self) -> float:
         state = self.episode.robot_state

@@ -14,7 +14,10 @@ Phases (the callers in :mod:`.planner`):
 - grasp: current → pre-grasp (``approach_distance`` back along the approach axis) →
   grasp (straight in, ``cartesian_steps`` IK steps) → close → lift (``lift`` m up);
 - place: current → pre-place (``approach_distance`` above) → place (straight down)
-  → open → retreat (back along the approach axis).
+  → open → retreat (back along the approach axis). When the straight joint-space move
+  to pre-place collides (the arm sweeps low over a target), it goes through via points
+  instead: ``via_heights`` m above pre-place, or above both the current tool pose and
+  pre-place (:func:`via_sequences`).
 """
 
 from __future__ import annotations
@@ -27,7 +30,8 @@ import numpy as np
 from drake_twin.errors import PlanningError
 from drake_twin.geometry import make_transform
 
-__all__ = ["TrajectoryConfig", "SceneChecker", "Segment", "solve_waypoints", "time_segments", "lifted", "backed_off"]
+__all__ = ["TrajectoryConfig", "SceneChecker", "Segment", "solve_waypoints", "time_segments", "lifted", "backed_off",
+           "via_sequences"]
 
 log = logging.getLogger(__name__)
 
@@ -45,8 +49,11 @@ class TrajectoryConfig:
     min_segment_time: float = 0.3
     gripper_time: float = 0.5
     penetration_tolerance: float = 0.001
+    via_heights: tuple[float, ...] = (0.10, 0.20)
 
     def __post_init__(self):
+        if any(h <= 0 for h in self.via_heights):
+            raise ValueError("trajectory via_heights must be positive")
         if min(self.approach_distance, self.joint_step, self.speed_fraction, self.min_segment_time,
                self.gripper_time) <= 0 or self.cartesian_steps < 1:
             raise ValueError("trajectory distances, joint_step, speed_fraction and times must be positive, "
@@ -63,6 +70,16 @@ def lifted(X_WG: np.ndarray, dz: float) -> np.ndarray:
 def backed_off(X_WG: np.ndarray, distance: float, approach_G=(0.0, 0.0, 1.0)) -> np.ndarray:
     """``X_WG`` moved ``distance`` m back along its approach axis (in G)."""
     return np.asarray(X_WG, dtype=float) @ make_transform(None, -distance * np.asarray(approach_G, dtype=float))
+
+
+def via_sequences(X_WG_from: np.ndarray, X_WG_to: np.ndarray, heights) -> list[list[np.ndarray]]:
+    """Tool-pose via points to try, in order, when the straight move ``from → to`` collides:
+    for each height h, [h above ``to``], then [h above ``from``, h above ``to``]."""
+    out = []
+    for h in heights:
+        out.append([lifted(X_WG_to, h)])
+        out.append([lifted(X_WG_from, h), lifted(X_WG_to, h)])
+    return out
 
 
 @dataclass
