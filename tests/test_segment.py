@@ -12,7 +12,7 @@ from drake_twin.geometry import CameraIntrinsics, look_at
 from drake_twin.paths import data_dir
 from drake_twin.perception.cloud import Cloud, PerceptionError, world_cloud
 from drake_twin.perception.descriptors import COLOUR_NAMES, describe_object, name_colour
-from drake_twin.perception.refine import estimate_image_shift, shift_mask
+from drake_twin.perception.refine import ImageWarp, estimate_image_shift, estimate_image_warp, shift_mask
 from drake_twin.perception.segment import SegmenterConfig, cluster_points, fit_table_plane, segment_scene
 
 # ---------------------------------------------------------------- ray casting
@@ -281,6 +281,36 @@ def test_registered_images_are_not_shifted():
     assert estimate_image_shift(color, labels, 0) == (0, 0)  # off
 
 
+def test_image_scale_and_shift_are_recovered_from_colour_edges():
+    import cv2
+
+    color, labels = _blocks_image(np.random.default_rng(12))
+    truth = ImageWarp(scale_v=0.96, scale_u=1.04, dv=4, du=-6, centre_v=119.5, centre_u=159.5)
+    # depth labels drawn through the inverse of 'truth': colour = truth(depth)
+    M = np.array([[truth.scale_u, 0, (1 - truth.scale_u) * truth.centre_u + truth.du],
+                  [0, truth.scale_v, (1 - truth.scale_v) * truth.centre_v + truth.dv]])
+    depth_labels = cv2.warpAffine(labels.astype(np.float32), cv2.invertAffineTransform(M), (320, 240),
+                                  flags=cv2.INTER_NEAREST).astype(np.int32)
+    warp = estimate_image_warp(color, depth_labels, 16, max_scale=0.06, scale_step=0.005)
+    corners = np.array([[40, 30], [40, 300], [210, 30], [210, 300]])  # (v, u) corners of the blocks' extent
+    error = np.abs(warp.apply_pixels(corners, (240, 320)) - truth.apply_pixels(corners, (240, 320)))
+    # the colour edges are ~3 px wide, so warps that move every outline pixel by less than
+    # ~1.5 px score alike: 2 px at the blocks' extreme corners (a shift alone: 4-6 px)
+    assert error.max() <= 2, (warp, error)
+    def iou(m):
+        return (m & (labels > 0)).sum() / (m | (labels > 0)).sum()
+
+    moved = warp.apply_mask(depth_labels > 0)
+    # up to 2 px off on 60-90 px blocks: IoU about 1 - 2 * 2 / 75 - corners, so 0.93
+    assert iou(moved) > 0.93
+    shift_only = shift_mask(depth_labels > 0, *estimate_image_shift(color, depth_labels, 16))
+    # the scale matters: a shift alone leaves the far block edges ~4 px off, which
+    # costs several hundredths of IoU on these blocks (measured 0.947 vs 0.864)
+    assert iou(moved) - iou(shift_only) > 0.03, (iou(moved), iou(shift_only))
+    # registered images stay as they are, with the scale search on
+    assert estimate_image_warp(color, labels, 16, max_scale=0.06).is_identity
+
+
 # ---------------------------------------------------------------- bad input
 
 
@@ -293,6 +323,8 @@ def test_bad_inputs_raise_clear_errors():
         load_config(SegmenterConfig, "split_min_colour_delta: -1")
     with pytest.raises(ConfigError, match="align_max_shift_px must be >= 0"):
         load_config(SegmenterConfig, "align_max_shift_px: -1")
+    with pytest.raises(ConfigError, match="0 <= align_max_scale < 0.5"):
+        load_config(SegmenterConfig, "align_max_scale: -0.01")
     with pytest.raises(ConfigError, match="flat_dark_value <= 255"):
         load_config(SegmenterConfig, "flat_dark_value: 300")
     with pytest.raises(PerceptionError, match="need at least 5 points"):

@@ -1,9 +1,11 @@
 """Image-space steps of the offline segmenter (:mod:`drake_twin.perception.segment`).
 
-* :func:`estimate_image_shift`: the depth-to-colour misregistration of a capture,
-  found without ground truth by sliding the depth silhouettes' outlines over the
-  colour edges (chamfer distance). On the M2T2 captures depth sits 4-17 px off the
-  colour, differently per capture, so a fixed calibration cannot fix it.
+* :func:`estimate_image_warp`: the depth-to-colour misregistration of a capture,
+  found without ground truth by scaling and sliding the depth silhouettes' outlines
+  over the colour edges (chamfer distance). On the M2T2 captures depth sits 4-17 px
+  off the colour, differently per capture, and the offset grows towards the image's
+  left edge: a scale of ~2 % between the depth and colour intrinsics plus a shift
+  (:class:`ImageWarp`). :func:`estimate_image_shift` is the shift-only special case.
 * :func:`grabcut_refine`: snap a mask to colour edges by GrabCut.
 * :func:`flat_dark_masks`: dark flat objects (cables) with little valid depth, by colour.
 """
@@ -11,10 +13,12 @@
 from __future__ import annotations
 
 import logging
+from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["estimate_image_shift", "shift_mask", "grabcut_refine", "flat_dark_masks", "colour_edges"]
+__all__ = ["ImageWarp", "estimate_image_warp", "estimate_image_shift", "shift_mask", "grabcut_refine",
+           "flat_dark_masks", "colour_edges"]
 
 log = logging.getLogger(__name__)
 
@@ -33,40 +37,102 @@ def colour_edges(color: np.ndarray, percentile: float = 90.0) -> np.ndarray:
     return g > np.percentile(g, percentile)
 
 
-def estimate_image_shift(color: np.ndarray, labels: np.ndarray, max_shift: int, *, registered_px: float = 1.0,
-                         min_gain: float = 0.1) -> tuple[int, int]:
-    """Pixel shift ``(dv, du)`` that moves the outlines of ``labels`` ((H, W) int,
-    0 = none; the depth segments' pixels) onto the colour edges of ``color`` (H, W, 3):
-    the shift within ``max_shift`` px minimising the mean (capped) distance from an
-    outline pixel to the nearest colour edge. ``(0, 0)`` when the unshifted outlines
-    already lie within ``registered_px`` of the edges on average (registered images:
-    the edges are a few pixels wide, so any small shift scores as well), when the best
-    shift lowers the distance by less than the fraction ``min_gain``, or when there is
-    too little outline to tell."""
+@dataclass(frozen=True)
+class ImageWarp:
+    """Depth-image pixel ``(v, u)`` -> colour-image pixel: an axis-aligned scale about
+    the image centre ``(centre_v, centre_u)`` then a shift,
+    ``v_c = scale_v (v - centre_v) + centre_v + dv`` (likewise ``u``); pixels."""
+
+    scale_v: float = 1.0
+    scale_u: float = 1.0
+    dv: int = 0
+    du: int = 0
+    centre_v: float = 0.0
+    centre_u: float = 0.0
+
+    @property
+    def is_identity(self) -> bool:
+        return self.scale_v == 1.0 and self.scale_u == 1.0 and self.dv == 0 and self.du == 0
+
+    def apply_pixels(self, pixels: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+        """``pixels`` (N, 2) int (v, u) mapped and rounded, clipped into ``shape`` (H, W)."""
+        p = np.asarray(pixels).reshape(-1, 2)
+        v = np.rint(self.scale_v * (p[:, 0] - self.centre_v) + self.centre_v + self.dv)
+        u = np.rint(self.scale_u * (p[:, 1] - self.centre_u) + self.centre_u + self.du)
+        return np.column_stack([np.clip(v, 0, shape[0] - 1), np.clip(u, 0, shape[1] - 1)]).astype(np.int64)
+
+    def apply_mask(self, mask: np.ndarray) -> np.ndarray:
+        """(H, W) bool ``mask`` of depth pixels as colour pixels (what leaves the image is lost)."""
+        if self.scale_v == 1.0 and self.scale_u == 1.0:
+            return shift_mask(mask, self.dv, self.du)
+        import cv2
+
+        M = np.array([[self.scale_u, 0.0, (1 - self.scale_u) * self.centre_u + self.du],
+                      [0.0, self.scale_v, (1 - self.scale_v) * self.centre_v + self.dv]])
+        h, w = mask.shape
+        return cv2.warpAffine(mask.astype(np.uint8), M, (w, h), flags=cv2.INTER_NEAREST) > 0
+
+
+def estimate_image_warp(color: np.ndarray, labels: np.ndarray, max_shift: int, *, max_scale: float = 0.0,
+                        scale_step: float = 0.005, registered_px: float = 1.0, min_gain: float = 0.1) -> ImageWarp:
+    """The :class:`ImageWarp` that moves the outlines of ``labels`` ((H, W) int, 0 = none;
+    the depth segments' pixels) onto the colour edges of ``color`` (H, W, 3): the scales
+    within ``1 +- max_scale`` (grid of ``scale_step``, each axis on its own) and shift
+    within ``max_shift`` px minimising the mean (capped) distance from an outline pixel
+    to the nearest colour edge. The identity when the unshifted outlines already lie
+    within ``registered_px`` of the edges on average (registered images: the edges are
+    a few pixels wide, so any small warp scores as well), when the best warp lowers the
+    distance by less than the fraction ``min_gain``, or when there is too little
+    outline to tell."""
     import cv2
 
+    h, w = labels.shape
+    centre_v, centre_u = (h - 1) / 2, (w - 1) / 2
+    identity = ImageWarp(centre_v=centre_v, centre_u=centre_u)
     if max_shift <= 0:
-        return 0, 0
+        return identity
     outline = cv2.morphologyEx(labels.astype(np.float32), cv2.MORPH_GRADIENT, np.ones((3, 3), np.uint8)) > 0
     v, u = np.nonzero(outline)
     if len(v) < 50:
-        return 0, 0
-    h, w = labels.shape
+        return identity
     r = int(max_shift)
-    v0, v1, u0, u1 = v.min(), v.max() + 1, u.min(), u.max() + 1
     edges = colour_edges(color)
     dist = np.minimum(cv2.distanceTransform((~edges).astype(np.uint8), cv2.DIST_L2, 3), _EDGE_CAP_PX)
     # pad with the cap so shifts past the image border score as 'far from edges'
     padded = np.pad(dist, r, constant_values=_EDGE_CAP_PX).astype(np.float32)
-    search = padded[v0:v1 + 2 * r, u0:u1 + 2 * r]
-    template = outline[v0:v1, u0:u1].astype(np.float32)
-    cost = cv2.matchTemplate(search, template, cv2.TM_CCORR) / len(v)  # (2r+1, 2r+1) mean distance per shift
-    i, j = np.unravel_index(int(np.argmin(cost)), cost.shape)
-    best, zero = float(cost[i, j]), float(cost[r, r])
-    log.debug("estimate_image_shift: best (%d, %d) px mean edge distance %.2f, unshifted %.2f", i - r, j - r, best, zero)
-    if zero < registered_px or best > (1.0 - min_gain) * zero:
-        return 0, 0
-    return int(i - r), int(j - r)
+    steps = int(np.floor(max_scale / scale_step + 1e-9)) if max_scale > 0 else 0
+    scales = 1.0 + scale_step * np.arange(-steps, steps + 1)
+    best, zero = (np.inf, identity), np.inf
+    for scale_v in scales:
+        vv = np.rint(scale_v * (v - centre_v) + centre_v).astype(np.int64)
+        for scale_u in scales:
+            uu = np.rint(scale_u * (u - centre_u) + centre_u).astype(np.int64)
+            inside = (vv >= 0) & (vv < h) & (uu >= 0) & (uu < w)
+            if inside.sum() < 50:
+                continue
+            v0, v1, u0, u1 = vv[inside].min(), vv[inside].max() + 1, uu[inside].min(), uu[inside].max() + 1
+            template = np.zeros((v1 - v0, u1 - u0), np.float32)
+            template[vv[inside] - v0, uu[inside] - u0] = 1.0
+            # (2r+1, 2r+1) mean distance per shift
+            cost = cv2.matchTemplate(padded[v0:v1 + 2 * r, u0:u1 + 2 * r], template, cv2.TM_CCORR) / template.sum()
+            i, j = np.unravel_index(int(np.argmin(cost)), cost.shape)
+            if scale_v == 1.0 and scale_u == 1.0:
+                zero = float(cost[r, r])
+            if cost[i, j] < best[0]:
+                best = (float(cost[i, j]), ImageWarp(float(scale_v), float(scale_u), int(i - r), int(j - r),
+                                                     centre_v, centre_u))
+    log.debug("estimate_image_warp: best %s mean edge distance %.2f, identity %.2f", best[1], best[0], zero)
+    if zero < registered_px or best[0] > (1.0 - min_gain) * zero:
+        return identity
+    return best[1]
+
+
+def estimate_image_shift(color: np.ndarray, labels: np.ndarray, max_shift: int, *, registered_px: float = 1.0,
+                         min_gain: float = 0.1) -> tuple[int, int]:
+    """Pixel shift ``(dv, du)`` that moves the outlines of ``labels`` onto the colour
+    edges of ``color``: :func:`estimate_image_warp` without scale."""
+    warp = estimate_image_warp(color, labels, max_shift, registered_px=registered_px, min_gain=min_gain)
+    return warp.dv, warp.du
 
 
 def shift_mask(mask: np.ndarray, dv: int, du: int) -> np.ndarray:

@@ -18,9 +18,10 @@ Steps of :func:`segment_scene`:
    and are dropped). Each becomes a :class:`Segment`: its points' pixels form the
    mask, closed morphologically with a ``closing_px`` kernel, then (``grabcut_iterations``
    > 0) snapped to colour edges by GrabCut. Before that (``align_max_shift_px`` > 0)
-   all masks move by the capture's depth-to-colour shift, estimated from the colour
-   edges (:func:`.refine.estimate_image_shift`): the M2T2 captures are misregistered
-   by 4-17 px, differently per capture.
+   all masks move by the capture's depth-to-colour warp (a shift, and with
+   ``align_max_scale`` > 0 a scale per axis), estimated from the colour edges
+   (:func:`.refine.estimate_image_warp`): the M2T2 captures are misregistered by
+   4-17 px, differently per capture, and by a ~2 % scale.
 5. (``split_min_dynamic`` > 0) clusters whose top-down footprint has bulges joined
    by narrow necks (objects touching side by side) are cut by a watershed of the
    footprint's distance transform (:mod:`.split`); pieces whose mean chroma differ by
@@ -42,7 +43,7 @@ import numpy as np
 from drake_twin.episode import CameraView
 from drake_twin.perception.cloud import Cloud, PerceptionError, pixels_to_mask, voxel_downsample, world_cloud
 from drake_twin.perception.descriptors import ObjectDescriptors, describe_object, table_frame
-from drake_twin.perception.refine import estimate_image_shift, flat_dark_masks, grabcut_refine, shift_mask
+from drake_twin.perception.refine import ImageWarp, estimate_image_warp, flat_dark_masks, grabcut_refine
 from drake_twin.perception.split import split_touching
 
 __all__ = ["SegmenterConfig", "TablePlane", "Segment", "SceneSegmentation", "fit_table_plane",
@@ -78,7 +79,9 @@ class SegmenterConfig:
     flat_table_band: float = 0.004  # valid depth this close to the table is table, not a flat object
     flat_min_area: float = 5e-4  # fraction of the image a flat object must cover
     closing_px: int = 5
-    align_max_shift_px: int = 24  # > 0: shift the depth masks onto the colour edges (estimate_image_shift), up to this far
+    align_max_shift_px: int = 24  # > 0: shift the depth masks onto the colour edges (estimate_image_warp), up to this far
+    align_max_scale: float = 0.04  # > 0: also scale them about the image centre by up to this fraction per axis
+    align_scale_step: float = 0.005  # grid step of that scale search
     grabcut_iterations: int = 3  # > 0: snap each mask to colour edges (depth and colour may be misregistered)
     grabcut_margin_px: int = 15
     describe: bool = True
@@ -97,6 +100,9 @@ class SegmenterConfig:
             raise ValueError(f"split_min_colour_delta must be >= 0 (0: shape alone), got {self.split_min_colour_delta}")
         if self.align_max_shift_px < 0:
             raise ValueError(f"align_max_shift_px must be >= 0 (0: off), got {self.align_max_shift_px}")
+        if not (0 <= self.align_max_scale < 0.5 and self.align_scale_step > 0):
+            raise ValueError(f"need 0 <= align_max_scale < 0.5 (0: shift only) and align_scale_step > 0, got "
+                             f"{self.align_max_scale}, {self.align_scale_step}")
         if self.plane_iterations < 1 or self.plane_sample_points < 3 or self.min_cluster_voxels < 1 or self.closing_px < 0:
             raise ValueError("plane_iterations and min_cluster_voxels must be >= 1, closing_px >= 0")
 
@@ -267,16 +273,16 @@ def segment_scene(view: CameraView, config: SegmenterConfig | None = None, *, rn
 
     shape = (view.intrinsics.height, view.intrinsics.width)
     close = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (max(config.closing_px, 1),) * 2)
-    dv, du = 0, 0
+    warp = ImageWarp(centre_v=(shape[0] - 1) / 2, centre_u=(shape[1] - 1) / 2)
     if config.align_max_shift_px > 0 and labels.max(initial=-1) >= 0:
         outlines = np.zeros(shape, dtype=np.int32)
         for k in range(labels.max() + 1):
             m = pixels_to_mask(above.pixels[labels == k], shape).astype(np.uint8)
             outlines[cv2.morphologyEx(m, cv2.MORPH_CLOSE, close) > 0] = k + 1
-        dv, du = estimate_image_shift(view.color, outlines, config.align_max_shift_px)
+        warp = estimate_image_warp(view.color, outlines, config.align_max_shift_px, max_scale=config.align_max_scale,
+                                   scale_step=config.align_scale_step)
     if config.split_min_dynamic > 0:
-        v = np.clip(above.pixels[:, 0] + dv, 0, shape[0] - 1)
-        u = np.clip(above.pixels[:, 1] + du, 0, shape[1] - 1)
+        v, u = warp.apply_pixels(above.pixels, shape).T
         lab = cv2.cvtColor(np.ascontiguousarray(view.color[:, :, :3]), cv2.COLOR_RGB2LAB)[v, u].astype(float)
         labels = split_touching(above.p_W, labels, table_frame(table.normal_W), cell=config.split_cell,
                                 min_dynamic=config.split_min_dynamic, lab=lab,
@@ -290,7 +296,7 @@ def segment_scene(view: CameraView, config: SegmenterConfig | None = None, *, rn
                 and np.count_nonzero(above_height[members] < config.support_gap) < _MIN_SUPPORT_POINTS):
             continue  # floats above the table: held object or robot link
         segments.append(Segment(id=len(segments), mask=np.zeros(0, bool), cloud=above.select(members)))
-    raw = [shift_mask(pixels_to_mask(s.cloud.pixels, shape), dv, du) for s in segments]
+    raw = [warp.apply_mask(pixels_to_mask(s.cloud.pixels, shape)) for s in segments]
     claimed = np.zeros(shape, dtype=np.int32)
     for i, m in enumerate(raw):
         claimed[m] = i + 1
@@ -318,6 +324,6 @@ def segment_scene(view: CameraView, config: SegmenterConfig | None = None, *, rn
             segment.descriptors = describe_object(segment.cloud, table.normal_W, table.offset, view.color, m)
         segments.append(segment)
     seconds = time.perf_counter() - start
-    log.info("segment_scene: %d segments from %d above-table points, depth->colour shift (%d, %d) px, in %.2f s",
-             len(segments), len(above), dv, du, seconds)
+    log.info("segment_scene: %d segments from %d above-table points, depth->colour scale (%.3f, %.3f) shift (%d, %d) px, "
+             "in %.2f s", len(segments), len(above), warp.scale_v, warp.scale_u, warp.dv, warp.du, seconds)
     return SceneSegmentation(table=table, segments=segments, seconds=seconds)
