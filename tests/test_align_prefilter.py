@@ -10,8 +10,8 @@ from drake_twin.episode import CameraInfo, CameraView
 from drake_twin.geometry import (CameraIntrinsics, invert, look_at, make_transform, rotation_from_axis_angle,
                                  transform_points)
 from drake_twin.twin.align import AlignConfig, Observation, make_crop, super_fibonacci_rotations
-from drake_twin.twin.align.coarse import _render
-from drake_twin.twin.align.prefilter import _splat, splat_scores, surface_samples
+from drake_twin.twin.align.coarse import _angle, _render, coarse_search
+from drake_twin.twin.align.prefilter import _contract, _splat, _splat_scores_reference, splat_scores, surface_samples
 from drake_twin.twin.render import MeshRenderer
 
 K = CameraIntrinsics(320, 240, 300.0, 300.0, 159.5, 119.5)
@@ -69,3 +69,58 @@ def test_prefilter_config_is_checked():
         AlignConfig(prefilter_top_k=-1)
     with pytest.raises(ValueError, match="prefilter_points >= 100"):
         AlignConfig(prefilter_points=10)
+
+
+def _placement(crop, rotations, scale, center_O, radius_O):
+    """The coarse stage's initial placement of every hypothesis (see coarse_search)."""
+    m_o = crop.points_V(crop.depth, crop.mask & np.isfinite(crop.depth)).mean(axis=0)
+    ray = m_o / np.linalg.norm(m_o)
+    return m_o + ray * 0.5 * scale * radius_O - rotations @ (scale * center_O), m_o
+
+
+def test_fast_prefilter_matches_the_reference_formulation(scene):
+    mesh, _, crop, _ = scene
+    rotations = super_fibonacci_rotations(240)
+    p_VO, m_o = _placement(crop, rotations, 0.12, np.zeros(3), 1.0)
+    samples = surface_samples(mesh, 6000, np.random.default_rng(2))
+    fast = splat_scores(samples, rotations, crop, p_VO, 0.12, m_o, AlignConfig())
+    reference = _splat_scores_reference(samples, rotations, crop, p_VO, 0.12, m_o, AlignConfig())
+    assert np.all(np.isfinite(fast)) and np.all(np.isfinite(reference))
+    # float32 instead of float64 moves a handful of samples across a pixel border (a
+    # pixel is ~1/2000 of the silhouette here): scores agree to 1e-2, measured max 2.4e-3
+    # on the benchmark meshes and 3e-6 here
+    np.testing.assert_allclose(fast, reference, atol=1e-2)
+    assert int(np.argmax(fast)) == int(np.argmax(reference))
+    # the hypotheses that get rendered: at most 2 of the 24 may swap at the cut (measured 0)
+    top = lambda s: set(np.argsort(-s, kind="stable")[:24].tolist())  # noqa: E731
+    assert len(top(fast) & top(reference)) >= 22
+
+
+def test_contract_is_the_matrix_product():
+    rng = np.random.default_rng(3)
+    A, x = rng.normal(size=(5, 4, 3)), rng.normal(size=(3, 7))
+    # three multiply-adds against BLAS: equal to float64 rounding
+    np.testing.assert_allclose(_contract(A, x), A @ x, rtol=0, atol=1e-12)
+
+
+def test_fast_coarse_search_picks_the_reference_rotation(scene):
+    mesh, renderer, crop, X_WO = scene
+    rotations = super_fibonacci_rotations(240)
+    samples = surface_samples(mesh, 6000, np.random.default_rng(4))
+    config = AlignConfig()
+    radius_O = float(np.linalg.norm(np.ptp(mesh.bounds, axis=0)) / 2.0)  # the mesh is centred on its box
+    runs = {ref: coarse_search(renderer, rotations, crop, 0.12, np.zeros(3), radius_O, config,
+                               samples=samples, reference=ref) for ref in (True, False)}
+    fast, reference = runs[False], runs[True]
+    R_true = X_WO[:3, :3]
+    # the fast path skips moves back to where the search came from and stops a search that
+    # reaches an earlier one's optimum: the result may end up to one finest local step
+    # (~1.7 deg) elsewhere on the same hill; 4 deg allows two such steps (measured here:
+    # the same rotation to 1e-6 deg, 334 vs 384 renders; 0-2.2 deg on benchmark observations)
+    assert _angle(fast.X_WO[:3, :3], reference.X_WO[:3, :3]) < np.radians(4.0)
+    # and both found the truth (grid spacing ~27 deg, local search to ~2 deg: measured 2.05 deg)
+    assert _angle(fast.X_WO[:3, :3], R_true) < np.radians(6.0)
+    assert _angle(reference.X_WO[:3, :3], R_true) < np.radians(6.0)
+    assert abs(fast.scale - reference.scale) < 0.02 * reference.scale  # same hill: same area match (2 %)
+    assert fast.score >= reference.score - 0.02                         # same optimum up to a final step
+    assert fast.renders < reference.renders                              # the point of the fast path

@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from drake_twin.geometry import CameraIntrinsics, invert, make_transform, rotation_from_axis_angle, transform_points
-from drake_twin.twin.align.prefilter import splat_scores
+from drake_twin.twin.align.prefilter import _splat_scores_reference, splat_scores
 from drake_twin.twin.align.types import AlignConfig, ExcludeFn, Observation
 from drake_twin.twin.render import MeshRenderer
 
@@ -156,7 +156,8 @@ def _evaluate(renderer: MeshRenderer, crop: CropView, R_VO: np.ndarray, p_VO: np
 
 def coarse_search(renderer: MeshRenderer, rotations: np.ndarray, crop: CropView, scale0: float,
                   center_O: np.ndarray, radius_O: float, config: AlignConfig, *, features=None,
-                  step: float | None = None, samples: tuple[np.ndarray, np.ndarray] | None = None) -> CoarseResult:
+                  step: float | None = None, samples: tuple[np.ndarray, np.ndarray] | None = None,
+                  reference: bool = False) -> CoarseResult:
     """Best hypothesis over ``rotations (n, 3, 3)`` (``R_VO``), then a local search around
     the ``local_top_k`` best (axis perturbations of ``step``, halved ``local_iterations``
     times; ``step`` defaults to half the grid's typical spacing). ``center_O`` /
@@ -164,44 +165,40 @@ def coarse_search(renderer: MeshRenderer, rotations: np.ndarray, crop: CropView,
     initial scale. ``samples``: the unit mesh's oriented surface points
     (:func:`~drake_twin.twin.align.prefilter.surface_samples`); with them and
     ``config.prefilter_top_k`` only that many best pre-filtered hypotheses are rendered
-    (the others keep score -inf)."""
+    (the others keep score -inf). ``reference``: the plain formulation (float64 pre-filter,
+    every local move evaluated, every search run to the end) that the fast path is
+    tested and benchmarked against."""
     m_o = crop_points(crop, crop.depth, observed=True).mean(axis=0)
     A_o = np.count_nonzero(crop.mask & ~crop.ignore)
     ray = m_o / np.linalg.norm(m_o)
     p_VO = m_o + ray * 0.5 * scale0 * radius_O - rotations @ (scale0 * np.asarray(center_O, dtype=float))
     evaluated = np.arange(len(rotations))
     if samples is not None and 0 < config.prefilter_top_k < len(rotations):
-        cheap = splat_scores(samples, rotations, crop, p_VO, scale0, m_o, config,
-                             downsample=config.prefilter_downsample)
+        prefilter = _splat_scores_reference if reference else splat_scores
+        cheap = prefilter(samples, rotations, crop, p_VO, scale0, m_o, config, downsample=config.prefilter_downsample)
         evaluated = np.sort(np.argsort(-cheap, kind="stable")[: config.prefilter_top_k])
+
+    def evaluate(R_VO, p_VO_i, s, corrections):
+        return _evaluate(renderer, crop, R_VO, p_VO_i, s, radius_O, m_o, A_o, corrections, config)
+
     poses = [make_transform(R, p) for R, p in zip(rotations, p_VO)]
     scales, scores = [scale0] * len(rotations), [-np.inf] * len(rotations)
     renders = 0
     for i in evaluated:
-        scores[i], poses[i], scales[i], n = _evaluate(renderer, crop, rotations[i], p_VO[i], scale0, radius_O, m_o,
-                                                      A_o, config.coarse_corrections, config)
+        scores[i], poses[i], scales[i], n = evaluate(rotations[i], p_VO[i], scale0, config.coarse_corrections)
         renders += n
     grid_scores = np.asarray(scores)
     if step is None:  # half the typical nearest-neighbour spacing of a uniform set of this size
         step = 0.5 * 2.0 * (np.pi / len(rotations)) ** (1.0 / 3.0)
+    optima: list[np.ndarray] = []  # final rotations of the searches done so far
     for i in np.argsort(-grid_scores)[: config.local_top_k]:
-        best = (scores[i], poses[i], scales[i])
-        delta = step
-        for _ in range(config.local_iterations):
-            improved = True
-            while improved:
-                improved = False
-                for axis in np.vstack([np.eye(3), -np.eye(3)]):
-                    R_VO = rotation_from_axis_angle(axis, delta) @ best[1][:3, :3]
-                    # keep the bounding-box centre where it was
-                    c_V = best[1][:3, :3] @ (best[2] * center_O) + best[1][:3, 3]
-                    score, X_VO, s, n = _evaluate(renderer, crop, R_VO, c_V - R_VO @ (best[2] * center_O), best[2],
-                                                  radius_O, m_o, A_o, 1, config)
-                    renders += n
-                    if score > best[0]:
-                        best, improved = (score, X_VO, s), True
-            delta /= 2.0
+        if not reference and not np.isfinite(scores[i]):
+            continue  # nothing was seen of this hypothesis: no hill to climb
+        best, n = _local_search(evaluate, (scores[i], poses[i], scales[i]), center_O, step, config.local_iterations,
+                                [] if reference else optima, reference=reference)
+        renders += n
         scores[i], poses[i], scales[i] = best
+        optima.append(best[1][:3, :3])
     scores = np.asarray(scores)
     order = np.argsort(-scores)
     if features is not None or (renderer.textured and config.color_weight > 0):
@@ -218,6 +215,40 @@ def coarse_search(renderer: MeshRenderer, rotations: np.ndarray, crop: CropView,
     candidates = [(crop.X_WV @ poses[i], float(scales[i]), float(scores[i])) for i in distinct]
     return CoarseResult(crop.X_WV @ poses[best_i], float(scales[best_i]), float(scores[best_i]), grid_scores, renders,
                         candidates)
+
+
+_AXES = np.vstack([np.eye(3), -np.eye(3)])  # +x, +y, +z, -x, -y, -z: axis a's reverse is (a + 3) % 6
+
+
+def _local_search(evaluate, best: tuple, center_O: np.ndarray, step: float, iterations: int,
+                  optima: list[np.ndarray], *, reference: bool = False) -> tuple[tuple, int]:
+    """Greedy search from ``best = (score, X_VO, scale)``: rotate by ``+-step`` about each
+    V axis through the bounding-box centre, keep any improvement, repeat until none, then
+    halve the step (``iterations`` times). Returns ``(best, renders)``.
+
+    Fast path (``reference=False``): the reverse of the move just taken is not tried (it
+    leads back to the pose that move improved on), and the search stops once it comes
+    within the current step of one of ``optima`` (rotations where an earlier search
+    ended): from there it would climb the same hill, and the two results would be one
+    candidate."""
+    renders, delta = 0, step
+    for _ in range(iterations):
+        improved, last = True, None
+        while improved:
+            improved = False
+            for a, axis in enumerate(_AXES):
+                if not reference and last is not None and a == (last + 3) % 6:
+                    continue
+                R_VO = rotation_from_axis_angle(axis, delta) @ best[1][:3, :3]
+                c_V = best[1][:3, :3] @ (best[2] * center_O) + best[1][:3, 3]  # keep the box centre where it was
+                score, X_VO, s, n = evaluate(R_VO, c_V - R_VO @ (best[2] * center_O), best[2], 1)
+                renders += n
+                if score > best[0]:
+                    best, improved, last = (score, X_VO, s), True, a
+                    if any(_angle(X_VO[:3, :3], R_j) < delta for R_j in optima):
+                        return best, renders
+        delta /= 2.0
+    return best, renders
 
 
 def _angle(R_a: np.ndarray, R_b: np.ndarray) -> float:
