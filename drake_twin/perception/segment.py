@@ -74,6 +74,7 @@ class SegmenterConfig:
     support_gap: float | None = 0.03  # None: keep clusters that float (e.g. a camera straight above)
     split_cell: float = 0.004  # top-down occupancy grid of a cluster, for splitting touching objects
     split_min_dynamic: float = 0.024  # > 0: split where a footprint peak has this much inscribed radius above its saddle
+    split_max_hue_delta_deg: float = 8.0  # > 0: also keep clearly coloured pieces whose hue angles are this close together
     split_min_colour_delta: float = 5.0  # > 0: keep pieces whose mean chroma (CIELAB a, b; 0-255 scale) are closer than this together
     flat_dark_value: int = 50  # 0: off; else dark (HSV value below this) flat objects with little depth, e.g. cables
     flat_table_band: float = 0.004  # valid depth this close to the table is table, not a flat object
@@ -286,7 +287,8 @@ def segment_scene(view: CameraView, config: SegmenterConfig | None = None, *, rn
         lab = cv2.cvtColor(np.ascontiguousarray(view.color[:, :, :3]), cv2.COLOR_RGB2LAB)[v, u].astype(float)
         labels = split_touching(above.p_W, labels, table_frame(table.normal_W), cell=config.split_cell,
                                 min_dynamic=config.split_min_dynamic, lab=lab,
-                                min_colour_delta=config.split_min_colour_delta)
+                                min_colour_delta=config.split_min_colour_delta,
+                                max_hue_delta_deg=config.split_max_hue_delta_deg)
     segments: list[Segment] = []
     order = np.argsort(labels, kind="stable")
     bounds = np.searchsorted(labels[order], np.arange(labels.max(initial=-1) + 2))
