@@ -145,6 +145,8 @@ class _Phase:
                                  "X_GO": None if twin.X_GO is None else pose_to_dict(twin.X_GO),
                                  "source": twin.source, "kind": twin.kind, "mass": twin.mass,
                                  "material": twin.material, "opening_axis_O": axis, "from": "rebuilt"}
+                if o.role == "target" and axis is not None and obs.spec.relation == "in":
+                    self._stand_opening_up(cached[o.key], o, obs, 10 + i)
                 log.info("twin %s (%r): %s mesh (%s), %s, %.3f kg", o.key, o.label, twin.source, twin.kind,
                          twin.material, twin.mass)
             self.folder.store("twins/twins.json", key, cached)
@@ -152,6 +154,27 @@ class _Phase:
             log.info("twins: reused from the run folder (%s)", ", ".join(f"{k}: {v['source']}" for k, v in cached.items()))
         self.timings["twins_s"] = time.perf_counter() - t
         return cached
+
+    def _stand_opening_up(self, tw: dict, o, obs: Observed, stream: int) -> None:
+        """An ``in`` target aligned with its opening more than 60 degrees off vertical
+        is turned opening-up on its support (:mod:`.upright`)."""
+        from drake_twin.perception import world_cloud
+        from drake_twin.planning.upright import opening_up, turn_upright
+
+        X_WO = pose_from_dict(tw["X_WO"])
+        if opening_up(X_WO, tw["opening_axis_O"]) >= 0.5:
+            return
+        support = obs.table_height if o.support_height is None else o.support_height
+        p_W = world_cloud(self.episode.view, o.mask, with_colors=False).p_W
+        p_W = p_W[p_W[:, 2] - support > self.config.twin.table_clearance]
+        import trimesh
+
+        mesh = trimesh.load(tw["mesh"], force="mesh")
+        p_O = np.concatenate([mesh.vertices, trimesh.sample.sample_surface(mesh, 3000, seed=stream)[0]])
+        X_up, info = turn_upright(p_O, X_WO, tw["opening_axis_O"], p_W, support, rng=self.rng(stream + 50))
+        log.warning("twin %s: container aligned opening-down (up %.2f) for an 'in' task; turned opening-up (%.2f)",
+                    o.key, info["up_before"], info["up_after"])
+        tw.update(X_WO=pose_to_dict(X_up), upright=info)
 
     def vertices(self, twin: dict) -> np.ndarray:
         import trimesh
