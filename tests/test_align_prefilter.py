@@ -10,7 +10,8 @@ from drake_twin.episode import CameraInfo, CameraView
 from drake_twin.geometry import (CameraIntrinsics, invert, look_at, make_transform, rotation_from_axis_angle,
                                  transform_points)
 from drake_twin.twin.align import AlignConfig, Observation, make_crop, super_fibonacci_rotations
-from drake_twin.twin.align.coarse import _angle, _render, coarse_search
+from drake_twin.errors import DrakeTwinError
+from drake_twin.twin.align.coarse import COARSE_RENDER_FACES, _angle, _render, coarse_search
 from drake_twin.twin.align.prefilter import _contract, _splat, _splat_scores_reference, splat_scores, surface_samples
 from drake_twin.twin.render import MeshRenderer
 
@@ -19,10 +20,11 @@ K = CameraIntrinsics(320, 240, 300.0, 300.0, 159.5, 119.5)
 
 @pytest.fixture(scope="module")
 def scene():
-    """An L-shaped block (no symmetry), unit extent, seen at scale 0.12 from 0.6 m."""
+    """An L-shaped block (no symmetry), unit extent, seen at scale 0.12 from 0.6 m; subdivided
+    to 1536 faces, so the coarse stage's 1000-face render copy is a real decimation."""
     mesh = trimesh.util.concatenate([trimesh.creation.box((1.0, 0.4, 0.3)),
                                      trimesh.creation.box((0.3, 0.8, 0.3), transform=make_transform(None, [0.35, 0.4, 0]))])
-    mesh = trimesh.Trimesh(mesh.vertices - mesh.bounds.mean(axis=0), mesh.faces).subdivide()
+    mesh = trimesh.Trimesh(mesh.vertices - mesh.bounds.mean(axis=0), mesh.faces).subdivide().subdivide().subdivide()
     renderer = MeshRenderer(mesh)
     X_WC = look_at([0.6, 0.2, 0.4], [0.0, 0.0, 0.0])
     X_WO = make_transform(rotation_from_axis_angle([0.2, 1.0, 0.4], 2.0))
@@ -116,7 +118,7 @@ def test_fast_coarse_search_picks_the_reference_rotation(scene):
     # the fast path skips moves back to where the search came from and stops a search that
     # reaches an earlier one's optimum: the result may end up to one finest local step
     # (~1.7 deg) elsewhere on the same hill; 4 deg allows two such steps (measured here:
-    # the same rotation to 1e-6 deg, 334 vs 384 renders; 0-2.2 deg on benchmark observations)
+    # the same rotation to 1e-6 deg, 336 vs 372 renders; 0-2.2 deg on benchmark observations)
     assert _angle(fast.X_WO[:3, :3], reference.X_WO[:3, :3]) < np.radians(4.0)
     # and both found the truth (grid spacing ~27 deg, local search to ~2 deg: measured 2.05 deg)
     assert _angle(fast.X_WO[:3, :3], R_true) < np.radians(6.0)
@@ -124,3 +126,24 @@ def test_fast_coarse_search_picks_the_reference_rotation(scene):
     assert abs(fast.scale - reference.scale) < 0.02 * reference.scale  # same hill: same area match (2 %)
     assert fast.score >= reference.score - 0.02                         # same optimum up to a final step
     assert fast.renders < reference.renders                              # the point of the fast path
+
+
+def test_simplified_renderer_sees_the_same_object(scene):
+    mesh, renderer, crop, X_WO = scene
+    small = renderer.simplified(COARSE_RENDER_FACES)
+    assert small is not renderer and len(mesh.faces) > COARSE_RENDER_FACES >= small.faces
+    assert renderer.simplified(5000) is renderer  # already small enough: no copy
+    X_VO = invert(crop.X_WV) @ X_WO
+    full, lod = _render(renderer, crop, X_VO, 0.12, 1.0), _render(small, crop, X_VO, 0.12, 1.0)
+    seen_full, seen_lod = np.isfinite(full), np.isfinite(lod)
+    # a decimated box keeps its planes: silhouettes differ by rim pixels only (IoU >= 0.97;
+    # measured 1.0) and depths by far less than a pixel's footprint (~1.2 mm; measured 0)
+    assert np.count_nonzero(seen_full & seen_lod) >= 0.97 * np.count_nonzero(seen_full | seen_lod)
+    both = seen_full & seen_lod
+    assert np.median(np.abs(full[both] - lod[both])) < 1e-3
+
+
+def test_simplified_rejects_a_bad_face_count(scene):
+    _, renderer, _, _ = scene
+    with pytest.raises(DrakeTwinError, match="max_faces must be an integer >= 4"):
+        renderer.simplified(2)

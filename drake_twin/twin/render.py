@@ -14,6 +14,12 @@ mesh serves every scale hypothesis.
 Drake's OBJ loader needs normals; the mesh is written to a private temporary
 folder with them (textured meshes keep their texture) and kept for the renderer's
 lifetime.
+
+Level of detail: llvmpipe's cost per render grows with the triangle count (a 160x120
+depth render of a 3000-face mesh took 3.1 ms, of its 1000-face decimation 1.95 ms,
+interleaved on the busy 2-core machine), and a small image cannot show more detail
+than ~one triangle per few pixels. :meth:`MeshRenderer.simplified` gives a renderer
+of a decimated copy for such images (the coarse stage's hypotheses).
 """
 
 from __future__ import annotations
@@ -67,6 +73,8 @@ class MeshRenderer:
             raise DrakeTwinError(f"MeshRenderer: expected a trimesh.Trimesh, got {type(mesh).__name__}")
         if len(mesh.faces) == 0:
             raise DrakeTwinError("MeshRenderer: the mesh has no faces; a renderable mesh needs triangles")
+        self._mesh, self._rgba = mesh, tuple(float(c) for c in rgba)
+        self._simplified: dict[int, MeshRenderer] = {}
         self._tmp = tempfile.TemporaryDirectory(prefix="drake_twin_render_")
         path = pathlib.Path(self._tmp.name) / "mesh.obj"
         self.textured = _write_obj(mesh, path)
@@ -89,6 +97,33 @@ class MeshRenderer:
         self._query = self._scene_graph.get_query_output_port().Eval(sg_context)
         self._world_id = self._scene_graph.world_frame_id()
         self._cameras: dict = {}
+
+    @property
+    def faces(self) -> int:
+        """Triangles of the rendered mesh."""
+        return len(self._mesh.faces)
+
+    def simplified(self, max_faces: int) -> "MeshRenderer":
+        """A renderer of this mesh reduced to at most ``max_faces`` triangles (open3d's
+        quadric decimation, which keeps the shape's outline and volume), built on the
+        first call and kept; ``self`` when the mesh has no more faces than that. The copy
+        is untextured: for depth and silhouettes, not colour."""
+        if not isinstance(max_faces, (int, np.integer)) or max_faces < 4:
+            raise DrakeTwinError(f"MeshRenderer.simplified: max_faces must be an integer >= 4, got {max_faces!r}")
+        if len(self._mesh.faces) <= max_faces:
+            return self
+        if max_faces not in self._simplified:
+            import open3d as o3d
+
+            o3 = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(np.asarray(self._mesh.vertices, dtype=float)),
+                                           o3d.utility.Vector3iVector(np.asarray(self._mesh.faces)))
+            o3 = o3.simplify_quadric_decimation(int(max_faces))
+            mesh = trimesh.Trimesh(np.asarray(o3.vertices), np.asarray(o3.triangles), process=True)
+            if len(mesh.faces) == 0:  # decimation collapsed it: render the original
+                return self
+            _LOG.debug("simplified %d -> %d faces for small renders", len(self._mesh.faces), len(mesh.faces))
+            self._simplified[max_faces] = MeshRenderer(mesh, rgba=self._rgba)
+        return self._simplified[max_faces]
 
     def _camera(self, intrinsics: CameraIntrinsics, near: float, far: float, kind: str):
         from pydrake.geometry import ClippingRange, ColorRenderCamera, DepthRange, DepthRenderCamera, RenderCameraCore

@@ -27,7 +27,12 @@ from drake_twin.twin.align.prefilter import _splat_scores_reference, splat_score
 from drake_twin.twin.align.types import AlignConfig, ExcludeFn, Observation
 from drake_twin.twin.render import MeshRenderer
 
-__all__ = ["CropView", "make_crop", "CoarseResult", "coarse_search", "score_depth", "crop_points"]
+__all__ = ["CropView", "make_crop", "CoarseResult", "coarse_search", "score_depth", "crop_points",
+           "COARSE_RENDER_FACES"]
+
+# Triangles of the mesh copy the hypotheses are rendered with (MeshRenderer.simplified): at
+# the default 160x120 an object spans ~100 pixels, ~one triangle per 8 of its pixels.
+COARSE_RENDER_FACES = 1000
 
 
 @dataclass
@@ -157,7 +162,7 @@ def _evaluate(renderer: MeshRenderer, crop: CropView, R_VO: np.ndarray, p_VO: np
 def coarse_search(renderer: MeshRenderer, rotations: np.ndarray, crop: CropView, scale0: float,
                   center_O: np.ndarray, radius_O: float, config: AlignConfig, *, features=None,
                   step: float | None = None, samples: tuple[np.ndarray, np.ndarray] | None = None,
-                  reference: bool = False) -> CoarseResult:
+                  reference: bool = False, render_faces: int | None = COARSE_RENDER_FACES) -> CoarseResult:
     """Best hypothesis over ``rotations (n, 3, 3)`` (``R_VO``), then a local search around
     the ``local_top_k`` best (axis perturbations of ``step``, halved ``local_iterations``
     times; ``step`` defaults to half the grid's typical spacing). ``center_O`` /
@@ -166,8 +171,13 @@ def coarse_search(renderer: MeshRenderer, rotations: np.ndarray, crop: CropView,
     (:func:`~drake_twin.twin.align.prefilter.surface_samples`); with them and
     ``config.prefilter_top_k`` only that many best pre-filtered hypotheses are rendered
     (the others keep score -inf). ``reference``: the plain formulation (float64 pre-filter,
-    every local move evaluated, every search run to the end) that the fast path is
-    tested and benchmarked against."""
+    every local move evaluated, every search run to the end, the full mesh rendered) that
+    the fast path is tested and benchmarked against. ``render_faces``: hypotheses are
+    rendered with the mesh decimated to this many triangles (None: the full mesh);
+    appearance re-ranking always renders the full mesh."""
+    full = renderer
+    if not reference and render_faces is not None:
+        renderer = renderer.simplified(render_faces)
     m_o = crop_points(crop, crop.depth, observed=True).mean(axis=0)
     A_o = np.count_nonzero(crop.mask & ~crop.ignore)
     ray = m_o / np.linalg.norm(m_o)
@@ -201,8 +211,8 @@ def coarse_search(renderer: MeshRenderer, rotations: np.ndarray, crop: CropView,
         optima.append(best[1][:3, :3])
     scores = np.asarray(scores)
     order = np.argsort(-scores)
-    if features is not None or (renderer.textured and config.color_weight > 0):
-        order = _appearance_rerank(renderer, crop, order[: config.appearance_top_k], poses, scales, scores,
+    if features is not None or (full.textured and config.color_weight > 0):
+        order = _appearance_rerank(full, crop, order[: config.appearance_top_k], poses, scales, scores,
                                    radius_O, config, features)
     best_i = int(order[0])
     distinct: list[int] = []
