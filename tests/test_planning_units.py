@@ -122,7 +122,9 @@ def test_candidates_inside_region_and_tool_pose():
     X_GO = make_transform(rotation_from_axis_angle([1, 0, 0], np.pi), [0.0, 0.0, 0.03])
     c = sample_place_candidates(region, cube_O, X_GO, CandidateConfig(num_candidates=64, clearance=0.01),
                                 np.random.default_rng(0))
-    assert len(c) == 64 and sum(r != "uniform" for r in c.rotation) == 32
+    # the default shares: half canonical (32), a quarter region-aligned (16), the rest uniform
+    assert len(c) == 64 and sum(r == "uniform" for r in c.rotation) == 16
+    assert sum(r.endswith("|aligned") for r in c.rotation) == 16
     for X_WO, X_WG in zip(c.X_WO, c.X_WG):
         p = cube_O @ X_WO[:3, :3].T + X_WO[:3, 3]
         centre = 0.5 * (p.min(axis=0) + p.max(axis=0))
@@ -135,6 +137,25 @@ def test_candidates_inside_region_and_tool_pose():
     c2 = sample_place_candidates(region, cube_O, X_GO, CandidateConfig(num_candidates=64, clearance=0.01),
                                  np.random.default_rng(0))
     np.testing.assert_array_equal(c.X_WO, c2.X_WO)
+
+
+def test_region_aligned_rotations_lay_a_long_box_across_a_bridge():
+    from drake_twin.planning.candidates import region_aligned_rotations
+
+    # two supports 0.2 m apart along a line at 30 degrees: the bridge region's x axis
+    d = np.array([np.cos(np.pi / 6), np.sin(np.pi / 6), 0.0])
+    sup = _box_points((0.08, 0.12, 0.08))
+    region = interaction_region("bridge", [TargetGeometry(sup + [0.3, 0.0, 0.0]),
+                                           TargetGeometry(sup + [0.3, 0.0, 0.0] + 0.2 * d)])
+    R, labels = region_aligned_rotations(region.R_WRegion)
+    assert R.shape == (24, 3, 3) and len(set(labels)) == 6
+    np.testing.assert_allclose(np.einsum("kij,kil->kjl", R, R), np.tile(np.eye(3), (24, 1, 1)), atol=1e-12)  # rotations
+    # lying flat with its long x axis along the support line: some rotations do it
+    # exactly (1e-9: round-off), which a 45-degree yaw grid would miss by 15 degrees
+    along = np.abs(R[:, :, 0] @ d)
+    assert np.max(along) > 1 - 1e-9
+    # x horizontal in 4 faces (upright, upside down, +-y down), along the line at 2 of the 4 turns each
+    assert sum(abs(a - 1) < 1e-9 for a in along) == 8
 
 
 def test_run_folder_cache(tmp_path):

@@ -3,7 +3,11 @@ put it there.
 
 Rotations ``R_WO``: a share ``canonical_fraction`` drawn from the canonical
 face-down set (:func:`~drake_twin.planning.rotations.canonical_rotations`, the
-attitudes a dropped object ends in), the rest uniform on SO(3). Translations from
+attitudes a dropped object ends in), a share ``aligned_fraction`` from the same faces
+turned so that the object's axes lie along the interaction region's axes (a bridge
+needs the long side along the line between the supports, a gap across it, a box its
+sides along the container's walls; :func:`region_aligned_rotations`), the rest
+uniform on SO(3). Translations from
 the interaction region's prior (:func:`~drake_twin.planning.regions.sample_translations`):
 each sample is where the rotated object's horizontal bounding-box centre and its
 lowest point go, ``clearance`` above the region's release height. The tool pose is
@@ -23,7 +27,8 @@ from drake_twin.geometry import invert, make_transform
 from drake_twin.planning.regions import InteractionRegion, sample_translations
 from drake_twin.planning.rotations import canonical_rotations, uniform_rotations
 
-__all__ = ["CandidateConfig", "PlaceCandidates", "sample_place_candidates", "check_reachability"]
+__all__ = ["CandidateConfig", "PlaceCandidates", "sample_place_candidates", "check_reachability",
+           "region_aligned_rotations"]
 
 ReachFn = Callable[[np.ndarray], "tuple[bool, np.ndarray | None]"]
 
@@ -36,14 +41,17 @@ class CandidateConfig:
 
     num_candidates: int = 128
     canonical_fraction: float = 0.5
+    aligned_fraction: float = 0.25
     yaw_steps: int = 8
     clearance: float = 0.01
 
     def __post_init__(self):
         if self.num_candidates < 1:
             raise ValueError(f"num_candidates must be >= 1, got {self.num_candidates}")
-        if not 0.0 <= self.canonical_fraction <= 1.0:
-            raise ValueError(f"canonical_fraction must be in [0, 1], got {self.canonical_fraction}")
+        if not (0.0 <= self.canonical_fraction <= 1.0 and 0.0 <= self.aligned_fraction <= 1.0
+                and self.canonical_fraction + self.aligned_fraction <= 1.0 + 1e-12):
+            raise ValueError(f"canonical_fraction and aligned_fraction must be in [0, 1] with a sum <= 1, got "
+                             f"{self.canonical_fraction} and {self.aligned_fraction}")
         if self.yaw_steps < 1 or self.clearance < 0:
             raise ValueError("yaw_steps must be >= 1 and clearance >= 0 metres")
 
@@ -64,6 +72,22 @@ class PlaceCandidates:
         return len(self.X_WO)
 
 
+def region_aligned_rotations(R_WRegion: np.ndarray) -> tuple[np.ndarray, tuple[str, ...]]:
+    """``(24, 3, 3)`` rotations and labels: each canonical face turned by 0, 90, 180 and
+    270 degrees about the region's z axis from the region's frame, so the object's
+    frame axes lie along the region's x and y axes (``R_WRegion`` (3, 3), z up)."""
+    from drake_twin.geometry import rotation_from_axis_angle
+
+    faces = canonical_rotations(1)
+    R_region = np.asarray(R_WRegion, dtype=float)
+    out, labels = [], []
+    for R_face, face in zip(faces.R_WO, faces.labels):
+        for k in range(4):
+            out.append(R_region @ rotation_from_axis_angle([0.0, 0.0, 1.0], k * np.pi / 2) @ R_face)
+            labels.append(f"{face}|aligned")
+    return np.array(out), tuple(labels)
+
+
 def sample_place_candidates(region: InteractionRegion, points_O: np.ndarray, X_GO: np.ndarray,
                             config: CandidateConfig, rng: np.random.Generator) -> PlaceCandidates:
     """Candidates for releasing the object with vertices ``points_O (M, 3)`` (its frame
@@ -76,11 +100,15 @@ def sample_place_candidates(region: InteractionRegion, points_O: np.ndarray, X_G
         raise ConfigError("sample_place_candidates needs >= 4 object points and a finite 4x4 X_GO")
     n = config.num_candidates
     n_canonical = int(round(n * config.canonical_fraction))
+    n_aligned = min(int(round(n * config.aligned_fraction)), n - n_canonical)
     canonical = canonical_rotations(config.yaw_steps)
     pick = rng.choice(len(canonical), n_canonical, replace=n_canonical > len(canonical))
-    R = np.concatenate([canonical.R_WO[pick], uniform_rotations(n - n_canonical, rng)]) if n > n_canonical \
-        else canonical.R_WO[pick]
-    labels = tuple(canonical.labels[i] for i in pick) + ("uniform",) * (n - n_canonical)
+    R_aligned, aligned_labels = region_aligned_rotations(region.R_WRegion)
+    pick_aligned = rng.choice(len(R_aligned), n_aligned, replace=n_aligned > len(R_aligned))
+    n_uniform = n - n_canonical - n_aligned
+    R = np.concatenate([canonical.R_WO[pick], R_aligned[pick_aligned], uniform_rotations(n_uniform, rng)])
+    labels = (tuple(canonical.labels[i] for i in pick) + tuple(aligned_labels[i] for i in pick_aligned)
+              + ("uniform",) * n_uniform)
     p_target = sample_translations(region, n, rng, object_half_height=0.0, clearance=config.clearance)
     X_GO_inv = invert(X_GO)
     X_WO = np.empty((n, 4, 4))
