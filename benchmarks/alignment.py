@@ -1,7 +1,8 @@
 """The paper's Table I (two-stage vs direct RANSAC + ICP alignment) WITH ground truth.
 
     .venv/bin/python benchmarks/alignment.py [--quick] [--trials N] [--seed S]
-        [--out benchmarks/results/alignment.md] [--bop FOLDER ...]
+        [--out benchmarks/results/alignment.md] [--bop FOLDER ...] [--failures DIR]
+        [--rows 'foam box:free' 'mug:held' ...] [--texture transferred|none]
 
 Rendered rows: for every object (the paper's mug, box, foam box, bottle, banana, cup
 and the library's / YCB stand-ins) and two conditions — free on the table, and held
@@ -15,7 +16,10 @@ twin builder does) — each trial:
    elevation 20-50 deg, 0.55-0.8 m) with the world simulator's D405-like noise; the
    mask is the object's visible pixels (the arm occludes in the held case);
 2. makes the "generated" mesh (:func:`generated_mesh`: recentred, unit extent,
-   remeshed, smoothed, noisy, +-3 % anisotropic scale) — Hunyuan3D's stand-in;
+   remeshed, smoothed, noisy, +-3 % anisotropic scale) — Hunyuan3D's stand-in — and,
+   by default (``--texture transferred``), textured as Hunyuan3D-Paint would
+   (:func:`transfer_texture`: the true texture, blurred and colour-shifted, carried
+   over by nearest surface points);
 3. aligns it with :func:`align_two_stage` and :func:`align_direct` (default AlignConfig).
 
 Real rows (``--bop``): BOP-like frame folders (:mod:`drake_twin.twin.bop`), aligned
@@ -86,6 +90,43 @@ def generated_mesh(mesh: trimesh.Trimesh, rng: np.random.Generator) -> tuple[tri
     v = v + rng.normal(0.0, 0.005, v.shape)
     v = v * (1.0 + rng.uniform(-0.03, 0.03, 3))
     return trimesh.Trimesh(v, np.asarray(o3.triangles), process=True), c_O, extent
+
+
+def transfer_texture(mesh_G: trimesh.Trimesh, mesh: trimesh.Trimesh, c_O: np.ndarray, extent: float,
+                     rng: np.random.Generator, *, blur_px: float = 6.0, gain: float = 0.1) -> trimesh.Trimesh:
+    """``mesh_G`` with a texture like Hunyuan3D-Paint's: every face of the generated mesh
+    takes the UVs of the nearest points of the TRUE textured mesh (``p_O = c_O + extent
+    p_G``), the image blurred by ``blur_px`` and its channels scaled by ``1 +- gain``.
+    Faces whose corners land on different UV charts (a seam) get one UV, their centre's,
+    so they show a flat colour instead of a smear across the atlas. ``mesh`` without a
+    texture: ``mesh_G`` unchanged."""
+    import cv2
+    from PIL import Image
+    from scipy.spatial import cKDTree
+
+    if not isinstance(mesh.visual, trimesh.visual.TextureVisuals) or getattr(mesh.visual, "uv", None) is None:
+        return mesh_G
+    image = getattr(mesh.visual.material, "image", None)
+    if image is None:
+        return mesh_G
+    points, faces = trimesh.sample.sample_surface(mesh, 60000, seed=int(rng.integers(0, 2**31 - 1)))
+    bary = trimesh.triangles.points_to_barycentric(mesh.triangles[faces], points)
+    uv_samples = np.einsum("ni,nij->nj", bary, mesh.visual.uv[mesh.faces[faces]])
+    tree = cKDTree(points)
+    corners = c_O + extent * mesh_G.vertices[mesh_G.faces]              # (F, 3, 3) in O
+    _, near = tree.query(corners.reshape(-1, 3))
+    uv = uv_samples[near].reshape(-1, 3, 2)
+    _, near_c = tree.query(corners.mean(axis=1))
+    seam = np.ptp(uv, axis=1).max(axis=1) > 0.05                          # 5 % of the atlas: another chart
+    uv[seam] = uv_samples[near_c[seam]][:, None, :]
+    rgb = np.asarray(image.convert("RGB"), dtype=float)
+    rgb = cv2.GaussianBlur(rgb, (0, 0), blur_px) * (1.0 + rng.uniform(-gain, gain, 3))
+    texture = Image.fromarray(np.clip(rgb, 0, 255).astype(np.uint8))
+    vertices = mesh_G.vertices[mesh_G.faces].reshape(-1, 3)
+    visual = trimesh.visual.TextureVisuals(uv=uv.reshape(-1, 2), image=texture)
+    textured = trimesh.Trimesh(vertices, np.arange(len(vertices)).reshape(-1, 3), visual=visual, process=False)
+    textured.merge_vertices()  # corners with the same position and UV shared again (not across seams)
+    return textured
 
 
 def similarity_of_true_model(X_WG: np.ndarray, scale: float, c_O: np.ndarray, extent: float) -> np.ndarray:
@@ -171,7 +212,8 @@ def align_both(mesh_G, obs, X_WO, c_O, extent, points, sym, *, seed: int, exclud
     return out
 
 
-def run_row(library: str, grasped: bool, trials: int, seed: int, failures: list | None = None) -> dict:
+def run_row(library: str, grasped: bool, trials: int, seed: int, failures: list | None = None, *,
+            texture: bool = True) -> dict:
     from drake_twin.world import build_world, load_scenario
 
     world = build_world(load_scenario(_scenario(library, grasped)))
@@ -196,6 +238,8 @@ def run_row(library: str, grasped: bool, trials: int, seed: int, failures: list 
             results["skipped"] += 1
             continue
         mesh_G, c_G, extent = generated_mesh(true_mesh, rng)
+        if texture:
+            mesh_G = transfer_texture(mesh_G, true_mesh, c_G, extent, rng)
         rows = align_both(mesh_G, Observation(mask, rendered.view), X_WO, c_G, extent, points, sym, seed=trial,
                           exclude=exclude)
         for method, row in rows.items():
@@ -287,11 +331,17 @@ def main(argv=None) -> int:
     parser.add_argument("--rendered", action=argparse.BooleanOptionalAction, default=True,
                         help="run the rendered rows (--no-rendered: only --bop)")
     parser.add_argument("--failures", type=pathlib.Path, default=None, help="folder for overlays of failed poses")
+    parser.add_argument("--texture", choices=("transferred", "none"), default="transferred",
+                        help="generated meshes textured from the true one (Hunyuan3D-Paint's stand-in) or bare")
+    parser.add_argument("--rows", nargs="*", default=None, metavar="NAME:free|held",
+                        help="only these rows, e.g. 'foam box:free' 'mug:held' (default: all)")
     args = parser.parse_args(argv)
     trials = args.trials or (1 if args.quick else 10)
     table = [(n, lib, p2, pd, False) for n, lib, p2, pd in FREE] + [(n, lib, p2, pd, True) for n, lib, p2, pd in GRASPED]
     if args.quick:
         table = [table[0], table[1], table[5], table[len(FREE)]]
+    if args.rows is not None:
+        table = select_rows(table, args.rows)
     if not args.rendered:
         table = []
     from drake_twin.objects import list_objects
@@ -304,7 +354,7 @@ def main(argv=None) -> int:
         if library not in available:
             lines.append(f"| {name} | {condition} | – | skipped: '{library}' needs ../shared/data |")
             continue
-        res = run_row(library, grasped, trials, args.seed, failures)
+        res = run_row(library, grasped, trials, args.seed, failures, texture=args.texture == "transferred")
         paper = "–" if paper2 is None else f"{paper2} / {paperd}"
         lines.append(table_line(f"{name} ({library}, {SYMMETRY[library]})", condition, res, paper))
         plotted.append((name, condition.split()[0], (summary(res["two_stage"])["rate"], summary(res["direct"])["rate"]),
@@ -318,6 +368,7 @@ def main(argv=None) -> int:
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     text = "\n".join([
         f"Alignment benchmark (Table I with ground truth): {trials} trial(s) per rendered row, seed {args.seed}, "
+        f"generated meshes {'textured' if args.texture == 'transferred' else 'untextured'}, "
         f"{time.perf_counter() - start:.0f} s, load average {load:.1f} on {os.cpu_count()} cores at the end. "
         f"Success: MSSD < {MSSD_FRACTION * 100:.0f} % of the diameter (symmetry-aware); medians over all trials; "
         f"RMSE is the method's inlier RMSE (mean). Not run: {NOT_AVAILABLE}.", "", *lines, ""])
@@ -331,6 +382,15 @@ def main(argv=None) -> int:
     else:
         print(text)
     return 0
+
+
+def select_rows(table: list[tuple], wanted: list[str]) -> list[tuple]:
+    """The rows of ``table`` named ``'NAME:free'`` or ``'NAME:held'`` in ``wanted``, in table order."""
+    names = {f"{name}:{'held' if grasped else 'free'}" for name, *_, grasped in table}
+    unknown = sorted(set(wanted) - names)
+    if unknown:
+        raise SystemExit(f"unknown row(s) {unknown}; valid rows: {sorted(names)}")
+    return [row for row in table if f"{row[0]}:{'held' if row[4] else 'free'}" in wanted]
 
 
 def write_failures(failures: list, folder: pathlib.Path) -> None:

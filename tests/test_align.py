@@ -13,6 +13,8 @@ scale estimate (2-98 % percentile extents, ~1 % here). Measured errors are
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 import trimesh
@@ -224,3 +226,145 @@ def test_flip_hypotheses_fix_the_mug_flip(meshes):
     assert dp < POSITION_TOL and da < ANGLE_TOL, (dp, np.degrees(da))  # same bounds as above
     with pytest.raises(ConfigError, match="refine_hypotheses must be >= 1"):
         load_config(AlignConfig, "refine_hypotheses: 0")
+    with pytest.raises(ConfigError, match="refine_keep >= 1"):
+        load_config(AlignConfig, "refine_keep: 0")
+    with pytest.raises(ConfigError, match="free_space_weight and selection_color_weight must be >= 0"):
+        load_config(AlignConfig, "free_space_weight: -0.5")
+
+
+# --- selection among refined hypotheses (drake_twin/twin/align/select.py) ---------------
+
+BRICK = np.array([0.524, 0.777, 0.510]) / 0.777  # the YCB foam brick's proportions, unit largest extent
+
+
+def printed_brick() -> trimesh.Trimesh:
+    """A unit box with the foam brick's near-square long-axis section (52.4 x 51.0 mm) and
+    three dark holes printed on its +z face, uniform red elsewhere: geometry alone cannot
+    tell it from its 90-degree turn about y, the print can."""
+    from PIL import Image
+
+    half = BRICK / 2.0
+    size = 256
+    image = np.zeros((size, 3 * size, 3), np.uint8)
+    image[:] = (150, 30, 40)
+    u, v = np.meshgrid(np.arange(size), np.arange(size))
+    for cy in (0.25, 0.5, 0.75):  # the +z face's tile is the left third of the atlas
+        image[:, :size][(u - 0.5 * size) ** 2 + (v - cy * size) ** 2 < (0.09 * size) ** 2] = (20, 5, 5)
+    vertices, faces, uv = [], [], []
+    for axis in range(3):
+        for sign in (1.0, -1.0):
+            a, b = [k for k in range(3) if k != axis]
+            corners = []
+            for s_a, s_b in ((-1, -1), (1, -1), (1, 1), (-1, 1)):
+                p = np.zeros(3)
+                p[axis], p[a], p[b] = sign * half[axis], s_a * half[a], s_b * half[b]
+                corners.append(p)
+            tile = 0 if (axis == 2 and sign > 0) else 1 + (axis + (sign < 0)) % 2
+            # v-up texture coordinates; the +z tile maps a (x) across and b (y) up its third
+            uv += [((tile + (s_a + 1) / 2) / 3.0, (s_b + 1) / 2) for s_a, s_b in ((-1, -1), (1, -1), (1, 1), (-1, 1))]
+            n0 = len(vertices)
+            vertices += corners
+            outward = np.cross(corners[1] - corners[0], corners[2] - corners[0]) @ (np.eye(3)[axis] * sign) > 0
+            quad = [(n0, n0 + 1, n0 + 2), (n0, n0 + 2, n0 + 3)]
+            faces += quad if outward else [f[::-1] for f in quad]
+    visual = trimesh.visual.TextureVisuals(uv=np.array(uv), image=Image.fromarray(image))
+    return trimesh.Trimesh(np.array(vertices), np.array(faces), visual=visual, process=False)
+
+
+def observe_colored(mesh, X_WO, scale, rng, *, noise=0.001):
+    """Like :func:`observe`, with the mesh's colours in the image, brightened (x 1.4 + 15):
+    the camera's lights are not the renderer's."""
+    renderer = MeshRenderer(mesh)
+    X_OC = invert(X_WO) @ X_WC
+    depth = renderer.render_depth(X_OC, INTRINSICS, scale=scale, near=0.05, far=3.0)
+    color = renderer.render_color(X_OC, INTRINSICS, scale=scale, near=0.05, far=3.0)
+    color = np.clip(1.4 * color.astype(float) + 15.0, 0, 255).astype(np.uint8)
+    depth = (depth + rng.normal(0.0, noise, depth.shape)).astype(np.float32)
+    return Observation(np.isfinite(depth), CameraView(color, depth, CameraInfo(INTRINSICS, X_WC)))
+
+
+def test_box_turn_seeds_turn_about_the_box_centre():
+    from drake_twin.twin.align.select import box_turn_seeds
+
+    X_WO = make_transform(rotation_from_rpy([0.3, -0.2, 1.0]), [0.1, 0.2, 0.3])
+    center_O, scale = np.array([0.05, -0.1, 0.02]), 0.2
+    seeds = box_turn_seeds(X_WO, scale, center_O)
+    assert len(seeds) == 9 and len(box_turn_seeds(X_WO, scale, center_O, quarter=False)) == 3
+    c_W = X_WO[:3, :3] @ (scale * center_O) + X_WO[:3, 3]
+    angles = sorted(rotation_angle(X_WO[:3, :3].T @ X[:3, :3]) for X in seeds)
+    for X in seeds:  # exact algebra: the box centre stays put (float error only)
+        np.testing.assert_allclose(X[:3, :3] @ (scale * center_O) + X[:3, 3], c_W, atol=1e-12)
+    np.testing.assert_allclose(angles, [np.pi / 2] * 6 + [np.pi] * 3, atol=1e-9)
+
+
+def test_view_score_penalises_free_space_not_occlusion(meshes):
+    """A render pushed 3 cm toward the camera lies in front of the observed surface (free-space
+    violation: nearly all its pixels); the same render behind an observed occluder is not
+    penalised for the occluded pixels."""
+    from drake_twin.twin.align.coarse import make_crop
+    from drake_twin.twin.align.coarse import score_depth
+    from drake_twin.twin.align.select import view_score
+
+    mesh, scale = meshes["l_block"], 0.12
+    X_WO = make_transform(rotation_from_rpy([0.3, 0.2, 0.4]), [0.0, 0.0, 0.1])
+    obs = observe(mesh, X_WO, scale, np.random.default_rng(3), noise=0.0).validated()
+    crop = make_crop(obs, obs.p_WP, (160, 120), 1.5, None)
+    renderer = MeshRenderer(mesh)
+    config = AlignConfig()
+
+    def render(X):
+        return renderer.render_depth(invert(invert(crop.X_WV) @ X), crop.intrinsics, scale=scale, near=0.05, far=3.0)
+
+    right = view_score(render(X_WO), crop, config)
+    toward = X_WC[:3, 3] - X_WO[:3, 3]
+    X_near = make_transform(X_WO[:3, :3], X_WO[:3, 3] + 0.03 * toward / np.linalg.norm(toward))
+    near = view_score(render(X_near), crop, config)
+    near_blind = view_score(render(X_near), crop, AlignConfig(free_space_weight=0.0))
+    # noise-free truth: the crop resamples the image by nearest pixel, so its edges are blocky
+    # (measured 0.90); 0.85 still far above any wrong pose here
+    assert right > 0.85
+    # 3 cm in front: the residual saturates and most rendered pixels violate free space
+    # (measured 0.46 = 0.92 of the 0.5 weight; > 0.8 of them)
+    assert near_blind - near > 0.8 * config.free_space_weight and near < right - 0.5
+    # an occluder 5 cm in front hides the right half of the object (no longer in the mask):
+    # the rendered pixels behind it are occluded, not wrong, so the score stays within 0.05
+    # of the unoccluded one (a visibility-blind IoU would halve)
+    cols = np.nonzero(crop.mask.any(axis=0))[0]
+    hidden = np.zeros_like(crop.mask)
+    hidden[:, (cols.min() + cols.max()) // 2:] = True
+    occluded = dataclasses.replace(crop, mask=crop.mask & ~hidden,
+                                   depth=np.where(hidden & crop.mask, crop.depth - 0.05, crop.depth))
+    assert abs(view_score(render(X_WO), occluded, config) - right) < 0.05
+    assert score_depth(render(X_WO), occluded, config) < right - 0.3  # the coarse stage's blind score: measured 0.45
+
+
+def test_color_rejects_the_quarter_turned_brick():
+    """The foam brick's failure: geometry scores the brick and its 90-degree turn about the
+    long axis alike; the colour term (holes printed on one face) picks the truth."""
+    from drake_twin.twin.align.coarse import make_crop
+    from drake_twin.twin.align.pipeline import _selection_score
+    from drake_twin.twin.align.select import turned, view_score
+
+    mesh, scale = printed_brick(), 0.0777
+    X_WO = make_transform(rotation_from_rpy([0.0, 0.0, 0.6]), [0.0, 0.0, scale * BRICK[2] / 2])
+    obs = observe_colored(mesh, X_WO, scale, np.random.default_rng(5)).validated()
+    config = AlignConfig()
+    crop = make_crop(obs, obs.p_WP, config.refine_render_size, config.crop_margin, None)
+    renderer = MeshRenderer(mesh)
+    radius = float(np.linalg.norm(BRICK) / 2)
+    X_turned = turned(X_WO, scale, np.zeros(3), [0.0, 1.0, 0.0], np.pi / 2)
+
+    def depth(X):
+        return renderer.render_depth(invert(invert(crop.X_WV) @ X), crop.intrinsics, scale=scale, near=0.05, far=3.0)
+
+    # geometry: the turn moves the surface by 1.4 mm of 52 mm: scores within 0.05 (IoU of a few edge pixels)
+    assert abs(view_score(depth(X_WO), crop, config) - view_score(depth(X_turned), crop, config)) < 0.05
+    right = _selection_score(renderer, crop, X_WO, scale, radius, config)
+    wrong = _selection_score(renderer, crop, X_turned, scale, radius, config)
+    # the holes correlate on the right pose only: measured 1.36 vs 0.93 (geometry 0.90 vs 0.91)
+    assert right - wrong > 0.2, (right, wrong)
+    result = align_two_stage(mesh, observe_colored(mesh, X_WO, scale, np.random.default_rng(5)), config,
+                             rng=np.random.default_rng(6))
+    X_sym = [X_WO @ make_transform(rotation_from_axis_angle(axis, np.pi)) for axis in np.eye(3)] + [X_WO]
+    dp, da = min((pose_errors(result.X_WO, X) for X in X_sym), key=lambda e: e[1])  # the box's half turns
+    assert dp < POSITION_TOL and da < ANGLE_TOL, (dp, np.degrees(da))

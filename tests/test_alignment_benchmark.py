@@ -158,3 +158,48 @@ def test_quick_benchmark_row_succeeds(tmp_path):
     row = next(line for line in out.read_text().splitlines() if line.startswith("| mug (ycb_mug, none) | free"))
     assert float(row.split("|")[4]) == 100.0  # measured MSSD 0.03 of the diameter
     assert out.with_suffix(".png").stat().st_size > 10_000  # the chart was drawn (a blank PNG is ~3 kB)
+
+
+def test_transferred_texture_carries_the_print():
+    """The generated mesh's texture (Hunyuan3D-Paint's stand-in) shows the true mesh's print
+    where the true mesh has it: rendered at the same pose, the holes face of the printed
+    brick correlates with the truth (select.color_agreement, the selection's own measure)."""
+    from test_align import printed_brick
+
+    from drake_twin.geometry import CameraIntrinsics
+    from drake_twin.twin.align.coarse import CropView
+    from drake_twin.twin.align.select import color_agreement
+    from drake_twin.twin.render import MeshRenderer
+
+    true = printed_brick()
+    true.apply_scale(0.0777)
+    rng = np.random.default_rng(4)
+    mesh_G, c_O, extent = bench.generated_mesh(true, rng)
+    textured = bench.transfer_texture(mesh_G, true, c_O, extent, rng)
+    assert isinstance(textured.visual, trimesh.visual.TextureVisuals) and len(textured.faces) == len(mesh_G.faces)
+    assert bench.transfer_texture(mesh_G, trimesh.creation.box((0.1, 0.1, 0.1)), c_O, extent, rng) is mesh_G
+    K = CameraIntrinsics(160, 120, 400.0, 400.0, 79.5, 59.5)
+    X_OC = look_at(c_O + [0.12, -0.1, 0.25], c_O)  # holes (+z) face up, in view
+    X_GC = X_OC.copy()
+    X_GC[:3, 3] -= c_O
+    depth_t = MeshRenderer(true).render_depth(X_OC, K)
+    u, v = np.meshgrid(np.arange(160.0), np.arange(120.0))
+    rays = np.stack([(u - K.cx) / K.fx, (v - K.cy) / K.fy, np.ones_like(u)], axis=-1)
+    crop = CropView(K, X_OC, np.isfinite(depth_t), depth_t, np.zeros((120, 160), bool),
+                    MeshRenderer(true).render_color(X_OC, K), rays)
+    renderer_G = MeshRenderer(textured)
+    same = color_agreement(renderer_G.render_color(X_GC, K, scale=extent), renderer_G.render_depth(X_GC, K, scale=extent),
+                           crop)
+    blank = MeshRenderer(mesh_G)
+    flat = color_agreement(blank.render_color(X_GC, K, scale=extent), blank.render_depth(X_GC, K, scale=extent), crop)
+    # measured 0.17 vs 0.06: the average runs over all shared pixels and only the holes face
+    # has print, so the scale is small, but the blurred, shifted texture agrees where the
+    # bare mesh (its facets' shading only) does not
+    assert same > 0.1 and same - flat > 0.08 and abs(flat) < 0.1, (same, flat)
+
+
+def test_rows_option_selects_and_rejects_names():
+    table = [("mug", "ycb_mug", None, None, False), ("mug", "ycb_mug", None, None, True)]
+    assert bench.select_rows(table, ["mug:held"]) == [table[1]]
+    with pytest.raises(SystemExit, match=r"unknown row\(s\) \['cup:free'\]; valid rows: \['mug:free', 'mug:held'\]"):
+        bench.select_rows(table, ["cup:free"])

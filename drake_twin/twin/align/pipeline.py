@@ -2,24 +2,29 @@
 
 * :func:`align_two_stage` — render-and-compare over rotation hypotheses (coarse),
   then bounding-box scale of the two partial clouds and FPFH + RANSAC + point-to-plane
-  ICP from the model-side partial cloud (rendered at the coarse pose) to the observed one.
+  ICP from the model-side partial cloud (rendered at the coarse pose) to the observed one,
+  from the best coarse hypotheses and the best one's box turns; the pose is the refined
+  start with the best visibility-aware re-rendered score (+ colour, textured meshes:
+  :mod:`~drake_twin.twin.align.select`).
 * :func:`align_direct` — the baseline: FPFH + RANSAC + ICP of the whole mesh, sampled
   at the bounding-box scale, straight onto the observed cloud.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import time
 
 import numpy as np
 import trimesh
 
-from drake_twin.geometry import invert, make_transform, rotation_from_axis_angle, transform_points
+from drake_twin.geometry import invert, make_transform, transform_points
 from drake_twin.twin.align.coarse import CropView, coarse_search, crop_points, make_crop, score_depth
 from drake_twin.twin.align.prefilter import surface_samples
 from drake_twin.twin.align.refine import auto_voxel, bbox_scale_ratio, evaluate, register, sorted_extents
 from drake_twin.twin.align.rotations import super_fibonacci_rotations
+from drake_twin.twin.align.select import box_turn_seeds, color_agreement, view_score
 from drake_twin.twin.align.types import (AlignConfig, AlignmentError, AlignmentResult, Observation, as_exclude_fn,
                                          check_mesh)
 from drake_twin.twin.render import MeshRenderer
@@ -63,11 +68,18 @@ def _model_partial(renderer: MeshRenderer, crop: CropView, X_WO: np.ndarray, sca
     return transform_points(crop.X_WV, crop_points(crop, depth, observed=False)), depth
 
 
-def _flipped(X_WO: np.ndarray, scale: float, center_O: np.ndarray, axis: np.ndarray) -> np.ndarray:
-    """``X_WO`` turned 180 degrees about ``axis`` of frame O through the box centre
-    ``center_O`` (unit-mesh coordinates; ``p_W = X_WO @ (scale p_O)``)."""
-    R = rotation_from_axis_angle(axis, np.pi)
-    return X_WO @ make_transform(R, scale * (center_O - R @ center_O))
+def _selection_score(renderer: MeshRenderer, crop, X_WO: np.ndarray, scale: float, radius_O: float,
+                     config: AlignConfig) -> float:
+    """Visibility-aware re-rendered score of a refined pose (:func:`view_score`) plus, for a
+    textured mesh, the weighted colour agreement (:func:`color_agreement`)."""
+    _, depth = _model_partial(renderer, crop, X_WO, scale, radius_O)
+    score = view_score(depth, crop, config)
+    if renderer.textured and config.selection_color_weight > 0 and np.isfinite(score):
+        z = float((invert(crop.X_WV) @ X_WO)[2, 3])
+        color = renderer.render_color(invert(invert(crop.X_WV) @ X_WO), crop.intrinsics, scale=scale,
+                                      near=max(1e-3, z - 3 * scale * radius_O), far=z + 3 * scale * radius_O)
+        score += config.selection_color_weight * color_agreement(color, depth, crop)
+    return float(score)
 
 
 def _refine(renderer: MeshRenderer, crop_hi, p_WP: np.ndarray, X_WO: np.ndarray, scale: float, radius_O: float,
@@ -140,18 +152,36 @@ def align_two_stage(mesh: trimesh.Trimesh, observation: Observation, config: Ali
     t = time.perf_counter()
     crop_hi = make_crop(obs, p_WP, config.refine_render_size, config.crop_margin, exclude_fn)
     voxel = auto_voxel(p_WP, config)
-    # Refine the best few distinct hypotheses fully and keep the one whose re-rendered
-    # depth agrees best with the observation: a coarse score cannot always tell an
-    # object from its 180-degree flip (a mug's handle seen edge-on), a refined one can.
+    # Refine the best few distinct hypotheses fully, and the best one turned about its
+    # box axes, and keep the one whose re-rendered view agrees best with the observation
+    # (select.py): a coarse score cannot always tell an object from its turned copy (a
+    # mug's handle seen edge-on, a near-square brick), a refined one more often can.
     starts = [(X, s, True) for X, s, _ in coarse.candidates or [(coarse.X_WO, coarse.scale, coarse.score)]]
-    if config.flip_hypotheses:  # the best hypothesis turned 180 deg about each box axis: ICP only
-        starts += [(_flipped(coarse.X_WO, coarse.scale, center_O, axis), coarse.scale, False) for axis in np.eye(3)]
+    if config.flip_hypotheses:  # ICP only from the turned copies
+        starts += [(X, coarse.scale, False) for X in box_turn_seeds(coarse.X_WO, coarse.scale, center_O,
+                                                                    quarter=config.quarter_turn_hypotheses)]
+    # One bbox-scale + registration round from every start, then the remaining rounds
+    # only from the refine_keep best by the selection score (most turned copies are
+    # plainly wrong after one round; refining them further would only cost time).
+    first_round = dataclasses.replace(config, refine_rounds=1)
     refined, failures = [], []
     for X, s, ransac in starts:
         try:
-            refined.append(_refine(renderer, crop_hi, p_WP, X, s, radius_O, voxel, config, rng, ransac=ransac))
+            X, s, _ = _refine(renderer, crop_hi, p_WP, X, s, radius_O, voxel, first_round, rng, ransac=ransac)
         except AlignmentError as exc:  # this hypothesis renders (almost) nothing; others may
             failures.append(str(exc))
+            continue
+        refined.append((X, s, _selection_score(renderer, crop_hi, X, s, radius_O, config)))
+    if config.refine_rounds > 1:
+        more_rounds = dataclasses.replace(config, refine_rounds=config.refine_rounds - 1)
+        kept = sorted(range(len(refined)), key=lambda i: -refined[i][2])[: config.refine_keep]
+        for i in kept:
+            try:
+                X, s, _ = _refine(renderer, crop_hi, p_WP, *refined[i][:2], radius_O, voxel, more_rounds, rng,
+                                  ransac=False)
+            except AlignmentError:
+                continue  # keep the first-round pose of this start
+            refined[i] = (X, s, _selection_score(renderer, crop_hi, X, s, radius_O, config))
     if not refined:
         raise AlignmentError(failures[0])
     X_WO, scale, _ = max(refined, key=lambda r: r[2])
@@ -163,7 +193,7 @@ def align_two_stage(mesh: trimesh.Trimesh, observation: Observation, config: Ali
     timings["total"] = time.perf_counter() - start
     X_GO = invert(np.asarray(X_WG, dtype=float)) @ X_WO if X_WG is not None else None
     return AlignmentResult(X_WO, float(scale), rmse, fitness, coarse.score, len(rotations), timings, X_GO,
-                           coarse.X_WO, coarse.scale, "two_stage")
+                           coarse.X_WO, coarse.scale, "two_stage", refined)
 
 
 def align_direct(mesh: trimesh.Trimesh, observation: Observation, config: AlignConfig | None = None, *,

@@ -63,6 +63,10 @@ class AlignConfig:
     refine_hypotheses: int = 2                 # distinct coarse hypotheses fully refined; best re-rendered score wins
     hypothesis_separation: float = 0.5236      # rad (30 deg): refined hypotheses differ at least this much
     flip_hypotheses: bool = True               # also refine the best one turned 180 deg about each box axis (ICP)
+    quarter_turn_hypotheses: bool = True       # ... and turned +-90 deg about each box axis (ICP)
+    refine_keep: int = 3                       # starts refined past the first round (best by selection score)
+    free_space_weight: float = 0.5             # selection: - w_v (rendered pixels in front of an observed surface)
+    selection_color_weight: float = 2.0        # selection: + w (colour correlation, select.py), textured meshes only
     direct_points: int = 5000                  # surface samples of the whole mesh in the direct baseline
 
     def __post_init__(self):
@@ -82,8 +86,11 @@ class AlignConfig:
             raise ValueError(f"icp_threshold must be positive metres or null, got {self.icp_threshold}")
         if self.prefilter_top_k < 0 or self.prefilter_points < 100 or self.prefilter_downsample < 1:
             raise ValueError("prefilter_top_k must be >= 0 (0 = off), prefilter_points >= 100, prefilter_downsample >= 1")
-        if self.refine_hypotheses < 1 or self.hypothesis_separation < 0:
-            raise ValueError("refine_hypotheses must be >= 1 and hypothesis_separation >= 0 rad")
+        if self.free_space_weight < 0 or self.selection_color_weight < 0:
+            raise ValueError(f"free_space_weight and selection_color_weight must be >= 0, got "
+                             f"{self.free_space_weight}, {self.selection_color_weight}")
+        if self.refine_hypotheses < 1 or self.hypothesis_separation < 0 or self.refine_keep < 1:
+            raise ValueError("refine_hypotheses must be >= 1, refine_keep >= 1 and hypothesis_separation >= 0 rad")
         if self.refine_rounds < 1 or self.ransac_iterations < 1 or self.icp_iterations < 1:
             raise ValueError("refine_rounds, ransac_iterations and icp_iterations must be >= 1")
 
@@ -146,6 +153,9 @@ class AlignmentResult:
     X_WO_coarse: np.ndarray | None = None
     scale_coarse: float | None = None
     method: Literal["two_stage", "direct"] = "two_stage"
+    # every refined start as (X_WO, scale, selection score), in the order tried: what the
+    # selection chose among (diagnostics; empty for the direct baseline)
+    hypotheses: list = field(default_factory=list)
 
 
 def check_mesh(mesh) -> trimesh.Trimesh:
