@@ -158,6 +158,25 @@ def test_region_aligned_rotations_lay_a_long_box_across_a_bridge():
     assert sum(abs(a - 1) < 1e-9 for a in along) == 8
 
 
+def test_an_asked_orientation_is_sampled_with_its_axis_up():
+    box_W = _box_points((0.2, 0.15, 0.1)) + [0.4, 0.1, 0.0]
+    region = interaction_region("on", [TargetGeometry(box_W)])
+    cup_O = _box_points((0.07, 0.07, 0.09))
+    a_O = np.array([0.0, 0.0, 1.0])  # the cup's opening axis
+    X_GO = make_transform(rotation_from_axis_angle([0, 1, 0], np.pi / 2), [0.0, 0.0, 0.03])
+    for up, sign in ((a_O, 1.0), (-a_O, -1.0)):  # upright, upside down
+        c = sample_place_candidates(region, cup_O, X_GO, CandidateConfig(num_candidates=40), np.random.default_rng(1),
+                                    up_axis_O=up)
+        oriented = [i for i, r in enumerate(c.rotation) if r == "oriented"]
+        assert len(oriented) == 30  # oriented_fraction 0.75 of 40
+        # every oriented candidate has the opening along world +-z exactly (1e-9: round-off)
+        z = np.array([c.X_WO[i][:3, :3] @ a_O for i in oriented])
+        np.testing.assert_allclose(z, np.tile([0.0, 0.0, sign], (30, 1)), atol=1e-9)
+        # and yaws spread: at least 8 distinct ones among the 30 (4 region-aligned + random)
+        yaws = {round(float(np.arctan2(c.X_WO[i][1, 0], c.X_WO[i][0, 0])), 6) for i in oriented}
+        assert len(yaws) >= 8
+
+
 def test_run_folder_cache(tmp_path):
     run = RunFolder(tmp_path / "run")
     key = stage_key({"a": 1}, [1, 2])

@@ -343,7 +343,11 @@ class PlacePhase(_Phase):
                                                  None if axis is None else X[:3, :3] @ axis, n))
         region = interaction_region(spec.relation, region_targets)
         scene = self.scene(twins, obs)
-        cands = self.candidates(scene, region, geometry[manip].points_O, X_GO, judge)
+        up_axis_O = None  # the asked orientation, as the held object's axis that must point up
+        if spec.orientation in ("upright", "upside_down") and geometry[manip].opening_axis_O is not None:
+            a = np.asarray(geometry[manip].opening_axis_O, dtype=float)
+            up_axis_O = a if spec.orientation == "upright" else -a
+        cands = self.candidates(scene, region, geometry[manip].points_O, X_GO, judge, up_axis_O=up_axis_O)
         return self.choose(scene, cands, twins, manip, X_GO, condition)
 
     def prior_twins(self, obs: Observed) -> dict[str, dict]:
@@ -404,7 +408,7 @@ class PlacePhase(_Phase):
         self.timings["twins_s"] = time.perf_counter() - t
         return twins
 
-    def candidates(self, scene, region, points_O, X_GO, judge) -> dict:
+    def candidates(self, scene, region, points_O, X_GO, judge, *, up_axis_O=None) -> dict:
         from drake_twin.planning._simulate import make_rollout_executor, reach_candidates, roll_out
         from drake_twin.planning.candidates import sample_place_candidates
         from drake_twin.planning.ranker import SuccessRanker
@@ -415,7 +419,7 @@ class PlacePhase(_Phase):
             log.info("candidates: %d reused from the run folder (no rollouts)", len(cached["candidates"]))
             return cached
         t = time.perf_counter()
-        c = sample_place_candidates(region, points_O, X_GO, self.config.candidates, self.rng(2))
+        c = sample_place_candidates(region, points_O, X_GO, self.config.candidates, self.rng(2), up_axis_O=up_axis_O)
         camera_at = self.camera_at(region)  # None: the geometric judge needs no pictures
         # made before the IK: a process pool's workers build their scenes meanwhile
         with make_rollout_executor(scene, self.config.executor) as executor:

@@ -7,7 +7,11 @@ attitudes a dropped object ends in), a share ``aligned_fraction`` from the same 
 turned so that the object's axes lie along the interaction region's axes (a bridge
 needs the long side along the line between the supports, a gap across it, a box its
 sides along the container's walls; :func:`region_aligned_rotations`), the rest
-uniform on SO(3). Translations from
+uniform on SO(3). When the instruction asks for an orientation (upright / upside
+down), a share ``oriented_fraction`` instead has the asked axis straight up, half of
+them at the region-aligned yaws and half at uniform yaws
+(:func:`oriented_rotations`); the rest stay uniform, so the ranker still sees
+failures around them. Translations from
 the interaction region's prior (:func:`~drake_twin.planning.regions.sample_translations`):
 each sample is where the rotated object's horizontal bounding-box centre and its
 lowest point go, ``clearance`` above the region's release height. The tool pose is
@@ -28,7 +32,7 @@ from drake_twin.planning.regions import InteractionRegion, sample_translations
 from drake_twin.planning.rotations import canonical_rotations, uniform_rotations
 
 __all__ = ["CandidateConfig", "PlaceCandidates", "sample_place_candidates", "check_reachability",
-           "region_aligned_rotations"]
+           "region_aligned_rotations", "oriented_rotations"]
 
 ReachFn = Callable[[np.ndarray], "tuple[bool, np.ndarray | None]"]
 
@@ -42,6 +46,7 @@ class CandidateConfig:
     num_candidates: int = 128
     canonical_fraction: float = 0.5
     aligned_fraction: float = 0.25
+    oriented_fraction: float = 0.75
     yaw_steps: int = 8
     clearance: float = 0.01
 
@@ -52,6 +57,8 @@ class CandidateConfig:
                 and self.canonical_fraction + self.aligned_fraction <= 1.0 + 1e-12):
             raise ValueError(f"canonical_fraction and aligned_fraction must be in [0, 1] with a sum <= 1, got "
                              f"{self.canonical_fraction} and {self.aligned_fraction}")
+        if not 0.0 <= self.oriented_fraction <= 1.0:
+            raise ValueError(f"oriented_fraction must be in [0, 1], got {self.oriented_fraction}")
         if self.yaw_steps < 1 or self.clearance < 0:
             raise ValueError("yaw_steps must be >= 1 and clearance >= 0 metres")
 
@@ -88,10 +95,34 @@ def region_aligned_rotations(R_WRegion: np.ndarray) -> tuple[np.ndarray, tuple[s
     return np.array(out), tuple(labels)
 
 
+def oriented_rotations(up_axis_O, R_WRegion: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
+    """``(n, 3, 3)`` rotations with the object-frame axis ``up_axis_O`` along world +z:
+    the even-indexed ones at the region's yaws (0, 90, 180, 270 degrees from its x axis,
+    cycled), the odd-indexed ones at uniform random yaws."""
+    from drake_twin.geometry import rotation_from_axis_angle
+
+    a = np.asarray(up_axis_O, dtype=float)
+    a = a / np.linalg.norm(a)
+    z = np.array([0.0, 0.0, 1.0])
+    axis = np.cross(a, z)
+    if np.linalg.norm(axis) < 1e-9:
+        R_up = np.eye(3) if a[2] > 0 else rotation_from_axis_angle([1.0, 0.0, 0.0], np.pi)
+    else:
+        R_up = rotation_from_axis_angle(axis / np.linalg.norm(axis), float(np.arccos(np.clip(a @ z, -1.0, 1.0))))
+    x = np.asarray(R_WRegion, dtype=float)[:, 0]
+    yaw_region = float(np.arctan2(x[1], x[0]))
+    yaws = np.where(np.arange(n) % 2 == 0, yaw_region + (np.arange(n) // 2 % 4) * np.pi / 2,
+                    rng.uniform(-np.pi, np.pi, n))
+    return np.array([rotation_from_axis_angle(z, y) @ R_up for y in yaws]).reshape(n, 3, 3)
+
+
 def sample_place_candidates(region: InteractionRegion, points_O: np.ndarray, X_GO: np.ndarray,
-                            config: CandidateConfig, rng: np.random.Generator) -> PlaceCandidates:
+                            config: CandidateConfig, rng: np.random.Generator, *,
+                            up_axis_O=None) -> PlaceCandidates:
     """Candidates for releasing the object with vertices ``points_O (M, 3)`` (its frame
-    O, metres) held at ``X_GO (4, 4)`` into ``region``."""
+    O, metres) held at ``X_GO (4, 4)`` into ``region``. ``up_axis_O``: the object-frame
+    axis the instruction wants pointing up (its opening axis for 'upright', minus it for
+    'upside down'), or None."""
     if not isinstance(rng, np.random.Generator):
         raise DrakeTwinError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
     points_O = np.asarray(points_O, dtype=float).reshape(-1, 3)
@@ -99,6 +130,12 @@ def sample_place_candidates(region: InteractionRegion, points_O: np.ndarray, X_G
     if len(points_O) < 4 or X_GO.shape != (4, 4) or not np.all(np.isfinite(X_GO)):
         raise ConfigError("sample_place_candidates needs >= 4 object points and a finite 4x4 X_GO")
     n = config.num_candidates
+    if up_axis_O is not None:
+        n_oriented = int(round(n * config.oriented_fraction))
+        R = np.concatenate([oriented_rotations(up_axis_O, region.R_WRegion, n_oriented, rng),
+                            uniform_rotations(n - n_oriented, rng)])
+        labels = ("oriented",) * n_oriented + ("uniform",) * (n - n_oriented)
+        return _place(region, points_O, X_GO, R, labels, config, rng)
     n_canonical = int(round(n * config.canonical_fraction))
     n_aligned = min(int(round(n * config.aligned_fraction)), n - n_canonical)
     canonical = canonical_rotations(config.yaw_steps)
@@ -109,6 +146,12 @@ def sample_place_candidates(region: InteractionRegion, points_O: np.ndarray, X_G
     R = np.concatenate([canonical.R_WO[pick], R_aligned[pick_aligned], uniform_rotations(n_uniform, rng)])
     labels = (tuple(canonical.labels[i] for i in pick) + tuple(aligned_labels[i] for i in pick_aligned)
               + ("uniform",) * n_uniform)
+    return _place(region, points_O, X_GO, R, labels, config, rng)
+
+
+def _place(region, points_O, X_GO, R, labels, config, rng) -> PlaceCandidates:
+    """Translations from the region's prior for the rotations ``R (n, 3, 3)``."""
+    n = len(R)
     p_target = sample_translations(region, n, rng, object_half_height=0.0, clearance=config.clearance)
     X_GO_inv = invert(X_GO)
     X_WO = np.empty((n, 4, 4))
