@@ -224,7 +224,7 @@ def test_touching_cylinders_are_split_by_their_footprint():
     shapes = [("cylinder", ((0.0, -0.04), 0.04, 0.0, 0.08), (200, 40, 40)),
               ("cylinder", ((0.0, 0.04), 0.04, 0.0, 0.08), (40, 40, 200))]  # touching at one line
     view, label = _render(_oblique_camera(distance=0.7), shapes, size=(200, 150), f=200.0, noise=0.0005, rng=rng)
-    base = "min_cluster_voxels: 10\nclosing_px: 0\ngrabcut_iterations: 0\n"
+    base = "min_cluster_voxels: 10\nclosing_px: 0\ngrabcut_iterations: 0\ncolour_split_delta: 0\n"  # footprint alone
     assert len(segment_scene(view, load_config(SegmenterConfig, base + "split_min_dynamic: 0"), rng=rng).segments) == 1
     result = segment_scene(view, load_config(SegmenterConfig, base + "split_min_dynamic: 0.015"), rng=rng)
     assert len(result.segments) == 2
@@ -245,6 +245,41 @@ def test_touching_pieces_of_one_colour_are_not_split():
     # the footprint alone cuts the waist (the two-colour test above); equal chroma keeps one object
     assert len(segment_scene(view, load_config(SegmenterConfig, base), rng=rng).segments) == 1
     assert len(segment_scene(view, load_config(SegmenterConfig, base + "split_min_colour_delta: 0"), rng=rng).segments) == 2
+
+
+def _cup_before_box(cup_z0=0.0):
+    return [("box", ((0.0, -0.06, 0.0), (0.05, 0.06, 0.12)), (200, 30, 30)),  # red box
+            ("cylinder", ((-0.035, 0.0), 0.035, cup_z0, cup_z0 + 0.07), (230, 200, 40))]  # yellow, touching its front
+
+
+def test_object_in_front_of_another_is_cut_by_colour_and_crease():
+    rng = np.random.default_rng(13)
+    view, label = _render(_oblique_camera(distance=0.7), _cup_before_box(), size=(200, 150), f=200.0, noise=0.0005,
+                          rng=rng)
+    base = "min_cluster_voxels: 10\nclosing_px: 0\ngrabcut_iterations: 0\nsplit_min_dynamic: 0\n"
+    assert len(segment_scene(view, load_config(SegmenterConfig, base + "colour_split_delta: 0"), rng=rng).segments) == 1
+    result = segment_scene(view, load_config(SegmenterConfig, base + "colour_split_delta: 12"), rng=rng)
+    assert len(result.segments) == 2
+    for k in (1, 2):
+        truth = label == k
+        iou = max((s.mask & truth).sum() / (s.mask | truth).sum() for s in result.segments)
+        # the cut follows the voxel graph (6 mm voxels ~ 2 px here) along the contact;
+        # bottom rims below min_height are lost, as for every segment
+        assert iou > 0.85, iou
+
+
+def test_coloured_part_that_does_not_reach_the_table_stays_with_its_object():
+    rng = np.random.default_rng(14)
+    # the same yellow cylinder, but held 4 cm above the table against the box's face: a part
+    view, label = _render(_oblique_camera(distance=0.7), _cup_before_box(cup_z0=0.04), size=(200, 150), f=200.0,
+                          noise=0.0005, rng=rng)
+    cfg = load_config(SegmenterConfig, "min_cluster_voxels: 10\nclosing_px: 0\ngrabcut_iterations: 0\n"
+                                       "split_min_dynamic: 0\ncolour_split_delta: 12")
+    result = segment_scene(view, cfg, rng=rng)
+    assert len(result.segments) == 1
+    truth = label > 0
+    # one segment covering box and part: only the rims below min_height are missing
+    assert (result.segments[0].mask & truth).sum() / (result.segments[0].mask | truth).sum() > 0.9
 
 
 # ---------------------------------------------------------------- depth-to-colour registration
@@ -325,6 +360,10 @@ def test_bad_inputs_raise_clear_errors():
         load_config(SegmenterConfig, "align_max_shift_px: -1")
     with pytest.raises(ConfigError, match="0 <= align_max_scale < 0.5"):
         load_config(SegmenterConfig, "align_max_scale: -0.01")
+    with pytest.raises(ConfigError, match="colour_split_delta must be >= 0"):
+        load_config(SegmenterConfig, "colour_split_delta: -1")
+    with pytest.raises(ConfigError, match="colour_split_crease"):
+        load_config(SegmenterConfig, "colour_split_crease: 0")
     with pytest.raises(ConfigError, match="flat_dark_value <= 255"):
         load_config(SegmenterConfig, "flat_dark_value: 300")
     with pytest.raises(PerceptionError, match="need at least 5 points"):

@@ -44,7 +44,7 @@ from drake_twin.episode import CameraView
 from drake_twin.perception.cloud import Cloud, PerceptionError, pixels_to_mask, voxel_downsample, world_cloud
 from drake_twin.perception.descriptors import ObjectDescriptors, describe_object, table_frame
 from drake_twin.perception.refine import ImageWarp, estimate_image_warp, flat_dark_masks, grabcut_refine
-from drake_twin.perception.split import split_touching
+from drake_twin.perception.split import split_by_colour, split_touching
 
 __all__ = ["SegmenterConfig", "TablePlane", "Segment", "SceneSegmentation", "fit_table_plane",
            "cluster_points", "segment_scene"]
@@ -76,6 +76,12 @@ class SegmenterConfig:
     split_min_dynamic: float = 0.024  # > 0: split where a footprint peak has this much inscribed radius above its saddle
     split_max_hue_delta_deg: float = 8.0  # > 0: also keep clearly coloured pieces whose hue angles are this close together
     split_min_colour_delta: float = 5.0  # > 0: keep pieces whose mean chroma (CIELAB a, b; 0-255 scale) are closer than this together
+    colour_split_delta: float = 12.0  # > 0: cut clusters into regions differing this much in chroma that meet at a crease
+    colour_split_crease: float = 0.25  # radians between neighbour normals: a region boundary smoother than this is one surface
+    colour_split_voxel: float = 0.006
+    colour_split_normal_radius: float = 0.015
+    colour_split_min_voxels: int = 20  # smaller pieces rejoin their neighbour
+    colour_split_min_support: float = 0.03  # pieces with fewer of their points within support_gap of the table are parts
     flat_dark_value: int = 50  # 0: off; else dark (HSV value below this) flat objects with little depth, e.g. cables
     flat_table_band: float = 0.004  # valid depth this close to the table is table, not a flat object
     flat_min_area: float = 5e-4  # fraction of the image a flat object must cover
@@ -101,6 +107,14 @@ class SegmenterConfig:
             raise ValueError(f"split_min_colour_delta must be >= 0 (0: shape alone), got {self.split_min_colour_delta}")
         if self.align_max_shift_px < 0:
             raise ValueError(f"align_max_shift_px must be >= 0 (0: off), got {self.align_max_shift_px}")
+        if self.colour_split_delta < 0:
+            raise ValueError(f"colour_split_delta must be >= 0 (0: off), got {self.colour_split_delta}")
+        if not (0 < self.colour_split_crease < np.pi and self.colour_split_voxel > 0 and self.colour_split_normal_radius > 0
+                and 0 <= self.colour_split_min_support < 1 and self.colour_split_min_voxels >= 1):
+            raise ValueError("need 0 < colour_split_crease < pi radians, colour_split_voxel > 0, colour_split_normal_radius > 0, "
+                             "0 <= colour_split_min_support < 1, colour_split_min_voxels >= 1; got "
+                             f"{self.colour_split_crease}, {self.colour_split_voxel}, {self.colour_split_normal_radius}, "
+                             f"{self.colour_split_min_support}, {self.colour_split_min_voxels}")
         if not (0 <= self.align_max_scale < 0.5 and self.align_scale_step > 0):
             raise ValueError(f"need 0 <= align_max_scale < 0.5 (0: shift only) and align_scale_step > 0, got "
                              f"{self.align_max_scale}, {self.align_scale_step}")
@@ -282,13 +296,21 @@ def segment_scene(view: CameraView, config: SegmenterConfig | None = None, *, rn
             outlines[cv2.morphologyEx(m, cv2.MORPH_CLOSE, close) > 0] = k + 1
         warp = estimate_image_warp(view.color, outlines, config.align_max_shift_px, max_scale=config.align_max_scale,
                                    scale_step=config.align_scale_step)
-    if config.split_min_dynamic > 0:
+    if config.split_min_dynamic > 0 or config.colour_split_delta > 0:
         v, u = warp.apply_pixels(above.pixels, shape).T
         lab = cv2.cvtColor(np.ascontiguousarray(view.color[:, :, :3]), cv2.COLOR_RGB2LAB)[v, u].astype(float)
+    if config.split_min_dynamic > 0:
         labels = split_touching(above.p_W, labels, table_frame(table.normal_W), cell=config.split_cell,
                                 min_dynamic=config.split_min_dynamic, lab=lab,
                                 min_colour_delta=config.split_min_colour_delta,
                                 max_hue_delta_deg=config.split_max_hue_delta_deg)
+    if config.colour_split_delta > 0:
+        rgb = view.color[v, u, :3]
+        labels = split_by_colour(above.p_W, labels, rgb, above_height, view.X_WC[:3, 3], voxel=config.colour_split_voxel,
+                                 link=config.cluster_distance, normal_radius=config.colour_split_normal_radius,
+                                 min_colour_delta=config.colour_split_delta, max_crease=config.colour_split_crease,
+                                 min_piece_voxels=config.colour_split_min_voxels, support_gap=config.support_gap,
+                                 min_support=config.colour_split_min_support, dark_value=config.flat_dark_value)
     segments: list[Segment] = []
     order = np.argsort(labels, kind="stable")
     bounds = np.searchsorted(labels[order], np.arange(labels.max(initial=-1) + 2))
