@@ -22,7 +22,10 @@ Steps of :func:`segment_scene`:
    ``align_max_scale`` > 0 a scale per axis), estimated from the colour edges
    (:func:`.refine.estimate_image_warp`): the M2T2 captures are misregistered by
    4-17 px, differently per capture, and by a ~2 % scale.
-5. (``split_min_dynamic`` > 0) clusters whose top-down footprint has bulges joined
+5. (``colour_split_delta`` > 0) clusters are cut where regions of different colour
+   meet at a crease (a cup in front of a box; :func:`.split.split_by_colour`); pieces
+   that do not stand on the table themselves (a toy plane's wings) stay joined.
+   Then (``split_min_dynamic`` > 0) clusters whose top-down footprint has bulges joined
    by narrow necks (objects touching side by side) are cut by a watershed of the
    footprint's distance transform (:mod:`.split`); pieces whose mean chroma differ by
    less than ``split_min_colour_delta`` stay one object (the world's open box).
@@ -299,18 +302,18 @@ def segment_scene(view: CameraView, config: SegmenterConfig | None = None, *, rn
     if config.split_min_dynamic > 0 or config.colour_split_delta > 0:
         v, u = warp.apply_pixels(above.pixels, shape).T
         lab = cv2.cvtColor(np.ascontiguousarray(view.color[:, :, :3]), cv2.COLOR_RGB2LAB)[v, u].astype(float)
-    if config.split_min_dynamic > 0:
-        labels = split_touching(above.p_W, labels, table_frame(table.normal_W), cell=config.split_cell,
-                                min_dynamic=config.split_min_dynamic, lab=lab,
-                                min_colour_delta=config.split_min_colour_delta,
-                                max_hue_delta_deg=config.split_max_hue_delta_deg)
-    if config.colour_split_delta > 0:
+    if config.colour_split_delta > 0:  # first: the footprint of objects in front of each other has no neck
         rgb = view.color[v, u, :3]
         labels = split_by_colour(above.p_W, labels, rgb, above_height, view.X_WC[:3, 3], voxel=config.colour_split_voxel,
                                  link=config.cluster_distance, normal_radius=config.colour_split_normal_radius,
                                  min_colour_delta=config.colour_split_delta, max_crease=config.colour_split_crease,
                                  min_piece_voxels=config.colour_split_min_voxels, support_gap=config.support_gap,
                                  min_support=config.colour_split_min_support, dark_value=config.flat_dark_value)
+    if config.split_min_dynamic > 0:
+        labels = split_touching(above.p_W, labels, table_frame(table.normal_W), cell=config.split_cell,
+                                min_dynamic=config.split_min_dynamic, lab=lab,
+                                min_colour_delta=config.split_min_colour_delta,
+                                max_hue_delta_deg=config.split_max_hue_delta_deg)
     segments: list[Segment] = []
     order = np.argsort(labels, kind="stable")
     bounds = np.searchsorted(labels[order], np.arange(labels.max(initial=-1) + 2))
