@@ -21,7 +21,7 @@ K = CameraIntrinsics(320, 240, 300.0, 300.0, 159.5, 119.5)
 @pytest.fixture(scope="module")
 def scene():
     """An L-shaped block (no symmetry), unit extent, seen at scale 0.12 from 0.6 m; subdivided
-    to 1536 faces, so the coarse stage's 1000-face render copy is a real decimation."""
+    to 1536 faces, so a 1000-face render copy is a real decimation."""
     mesh = trimesh.util.concatenate([trimesh.creation.box((1.0, 0.4, 0.3)),
                                      trimesh.creation.box((0.3, 0.8, 0.3), transform=make_transform(None, [0.35, 0.4, 0]))])
     mesh = trimesh.Trimesh(mesh.vertices - mesh.bounds.mean(axis=0), mesh.faces).subdivide().subdivide().subdivide()
@@ -114,11 +114,15 @@ def test_fast_coarse_search_picks_the_reference_rotation(scene):
     runs = {ref: coarse_search(renderer, rotations, crop, 0.12, np.zeros(3), radius_O, config,
                                samples=samples, reference=ref) for ref in (True, False)}
     fast, reference = runs[False], runs[True]
+    lod = coarse_search(renderer, rotations, crop, 0.12, np.zeros(3), radius_O, config, samples=samples,
+                        render_faces=1000)
+    # the 1000-face render copy of a box-like shape changes nothing (measured 1e-6 deg)
+    assert _angle(lod.X_WO[:3, :3], reference.X_WO[:3, :3]) < np.radians(4.0)
     R_true = X_WO[:3, :3]
     # the fast path skips moves back to where the search came from and stops a search that
     # reaches an earlier one's optimum: the result may end up to one finest local step
     # (~1.7 deg) elsewhere on the same hill; 4 deg allows two such steps (measured here:
-    # the same rotation to 1e-6 deg, 336 vs 372 renders; 0-2.2 deg on benchmark observations)
+    # the same rotation to 1e-6 deg, 334 vs 372 renders; 0-2.2 deg on benchmark observations)
     assert _angle(fast.X_WO[:3, :3], reference.X_WO[:3, :3]) < np.radians(4.0)
     # and both found the truth (grid spacing ~27 deg, local search to ~2 deg: measured 2.05 deg)
     assert _angle(fast.X_WO[:3, :3], R_true) < np.radians(6.0)
@@ -130,9 +134,10 @@ def test_fast_coarse_search_picks_the_reference_rotation(scene):
 
 def test_simplified_renderer_sees_the_same_object(scene):
     mesh, renderer, crop, X_WO = scene
-    small = renderer.simplified(COARSE_RENDER_FACES)
-    assert small is not renderer and len(mesh.faces) > COARSE_RENDER_FACES >= small.faces
-    assert renderer.simplified(5000) is renderer  # already small enough: no copy
+    small = renderer.simplified(1000)
+    assert small is not renderer and len(mesh.faces) > 1000 >= small.faces
+    assert renderer.simplified(COARSE_RENDER_FACES) is renderer  # already small enough: no copy
+    assert renderer.simplified(1000) is small                    # built once
     X_VO = invert(crop.X_WV) @ X_WO
     full, lod = _render(renderer, crop, X_VO, 0.12, 1.0), _render(small, crop, X_VO, 0.12, 1.0)
     seen_full, seen_lod = np.isfinite(full), np.isfinite(lod)
