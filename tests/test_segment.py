@@ -219,6 +219,28 @@ def test_dark_flat_object_without_depth_is_found_by_colour():
     assert len(off.segments) == 1  # without the colour step, depth alone cannot see it
 
 
+def test_dark_flat_depth_segment_joins_the_flat_object_it_touches():
+    rng = np.random.default_rng(15)
+    shapes = [("box", ((0.0, 0.02, 0), (0.06, 0.08, 0.06)), (200, 40, 40))]
+    X_WC = _oblique_camera(distance=0.7)
+    view, _ = _render(X_WC, shapes, noise=0.0005, rng=rng)
+    cable = np.zeros(view.depth.shape, bool)
+    cable[75:82, 30:90] = True
+    view.color[cable] = (15, 15, 15)
+    view.depth[75:82, 30:60] = np.nan  # no return on half the cable ...
+    # ... and the other half returns depth 2.5 cm above the table (a coil), along the same rays
+    view.depth[75:82, 60:90] *= 1 - 0.025 / X_WC[2, 3]
+    base = "min_cluster_voxels: 10\nclosing_px: 0\nflat_min_area: 0.005\ncolour_split_delta: 0\n"
+    apart = segment_scene(view, load_config(SegmenterConfig, base + "flat_max_height: 0"), rng=rng)
+    assert len(apart.segments) == 3  # the box, the raised half (depth), the dark half (colour)
+    result = segment_scene(view, load_config(SegmenterConfig, base + "flat_max_height: 0.04"), rng=rng)
+    assert len(result.segments) == 2
+    iou = max((s.mask & cable).sum() / (s.mask | cable).sum() for s in result.segments)
+    # one cable: the closing rounds the corners and the depth half loses its edge pixels
+    # to min_height / attach rounding: a few % of its 420 px
+    assert iou > 0.85, iou
+
+
 def test_touching_cylinders_are_split_by_their_footprint():
     rng = np.random.default_rng(8)
     shapes = [("cylinder", ((0.0, -0.04), 0.04, 0.0, 0.08), (200, 40, 40)),

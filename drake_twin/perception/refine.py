@@ -7,7 +7,9 @@
   left edge: a scale of ~2 % between the depth and colour intrinsics plus a shift
   (:class:`ImageWarp`). :func:`estimate_image_shift` is the shift-only special case.
 * :func:`grabcut_refine`: snap a mask to colour edges by GrabCut.
-* :func:`flat_dark_masks`: dark flat objects (cables) with little valid depth, by colour.
+* :func:`flat_dark_masks`: dark flat objects (cables) with little valid depth, by colour;
+  :func:`absorb_into_flat` joins the dark flat depth segments that touch them (the
+  parts of a coil that did return depth).
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 __all__ = ["ImageWarp", "estimate_image_warp", "estimate_image_shift", "shift_mask", "grabcut_refine",
-           "flat_dark_masks", "colour_edges"]
+           "flat_dark_masks", "absorb_into_flat", "colour_edges"]
 
 log = logging.getLogger(__name__)
 
@@ -195,3 +197,27 @@ def flat_dark_masks(color: np.ndarray, on_table: np.ndarray, claimed: np.ndarray
     count, comp, stats, _ = cv2.connectedComponentsWithStats(candidate, connectivity=8)
     min_px = min_area * claimed.shape[0] * claimed.shape[1]
     return [comp == c for c in range(1, count) if stats[c, cv2.CC_STAT_AREA] >= min_px]
+
+
+def absorb_into_flat(flat_masks: list[np.ndarray], masks: list[np.ndarray], absorbable: list[bool], *,
+                     gap_px: int) -> tuple[list[np.ndarray], list[bool]]:
+    """Join each ``masks[i]`` ((H, W) bool) with ``absorbable[i]`` (a dark, flat depth
+    segment) to the flat-object masks it comes within ``gap_px`` pixels of (and those
+    masks to each other through it). Returns the new flat masks and, per ``masks[i]``,
+    whether it was absorbed."""
+    import cv2
+
+    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * gap_px + 1, 2 * gap_px + 1))
+    groups = [m.copy() for m in flat_masks]
+    absorbed = [False] * len(masks)
+    for i, (m, ok) in enumerate(zip(masks, absorbable)):
+        if not ok or not groups:
+            continue
+        grown = cv2.dilate(m.astype(np.uint8), kernel) > 0
+        touching = [j for j, g in enumerate(groups) if (grown & g).any()]
+        if not touching:
+            continue
+        joined = m | np.logical_or.reduce([groups[j] for j in touching])
+        groups = [g for j, g in enumerate(groups) if j not in touching] + [joined]
+        absorbed[i] = True
+    return groups, absorbed

@@ -46,7 +46,7 @@ import numpy as np
 from drake_twin.episode import CameraView
 from drake_twin.perception.cloud import Cloud, PerceptionError, pixels_to_mask, voxel_downsample, world_cloud
 from drake_twin.perception.descriptors import ObjectDescriptors, describe_object, table_frame
-from drake_twin.perception.refine import ImageWarp, estimate_image_warp, flat_dark_masks, grabcut_refine
+from drake_twin.perception.refine import ImageWarp, absorb_into_flat, estimate_image_warp, flat_dark_masks, grabcut_refine
 from drake_twin.perception.split import split_by_colour, split_touching
 
 __all__ = ["SegmenterConfig", "TablePlane", "Segment", "SceneSegmentation", "fit_table_plane",
@@ -88,6 +88,7 @@ class SegmenterConfig:
     flat_dark_value: int = 50  # 0: off; else dark (HSV value below this) flat objects with little depth, e.g. cables
     flat_table_band: float = 0.004  # valid depth this close to the table is table, not a flat object
     flat_min_area: float = 5e-4  # fraction of the image a flat object must cover
+    flat_max_height: float = 0.04  # > 0: dark depth segments lower than this (metres) that touch a flat object join it
     closing_px: int = 5
     align_max_shift_px: int = 24  # > 0: shift the depth masks onto the colour edges (estimate_image_warp), up to this far
     align_max_scale: float = 0.04  # > 0: also scale them about the image centre by up to this fraction per axis
@@ -332,6 +333,20 @@ def segment_scene(view: CameraView, config: SegmenterConfig | None = None, *, rn
         on_table = pixels_to_mask(cloud.pixels[np.abs(height) < config.flat_table_band], shape)
         flat_masks = flat_dark_masks(view.color, on_table, claimed, dark_value=config.flat_dark_value,
                                      min_area=config.flat_min_area)
+        if config.flat_max_height > 0 and flat_masks:
+            value = cv2.cvtColor(np.ascontiguousarray(view.color[:, :, :3]), cv2.COLOR_RGB2HSV)[:, :, 2]
+            flat_dark = [bool(np.percentile(table.height(s.cloud.p_W), 90) < config.flat_max_height
+                              and np.median(value[m]) < config.flat_dark_value) for s, m in zip(segments, raw)]
+            # flat masks keep 4 px off other segments (flat_dark_masks), so bridge that and the closing
+            flat_masks, absorbed = absorb_into_flat(flat_masks, raw, flat_dark, gap_px=config.closing_px + 8)
+            flat_masks = [cv2.morphologyEx(f.astype(np.uint8), cv2.MORPH_CLOSE, close) > 0 for f in flat_masks]
+            segments = [s for s, a in zip(segments, absorbed) if not a]
+            raw = [m for m, a in zip(raw, absorbed) if not a]
+            claimed = np.zeros(shape, dtype=np.int32)
+            for i, m in enumerate(raw):
+                claimed[m] = i + 1
+            for i, segment in enumerate(segments):
+                segment.id = i
     for i, (segment, m) in enumerate(zip(segments, raw)):
         if config.closing_px > 1:
             m = cv2.morphologyEx(m.astype(np.uint8), cv2.MORPH_CLOSE, close).astype(bool)
