@@ -12,7 +12,8 @@ from drake_twin.geometry import CameraIntrinsics, look_at
 from drake_twin.paths import data_dir
 from drake_twin.perception.cloud import Cloud, PerceptionError, world_cloud
 from drake_twin.perception.descriptors import COLOUR_NAMES, describe_object, name_colour
-from drake_twin.perception.refine import ImageWarp, estimate_image_shift, estimate_image_warp, shift_mask
+from drake_twin.perception.refine import (ImageWarp, estimate_image_shift, estimate_image_warp, grabcut_refine,
+                                         shift_mask)
 from drake_twin.perception.segment import SegmenterConfig, cluster_points, fit_table_plane, segment_scene
 
 # ---------------------------------------------------------------- ray casting
@@ -366,6 +367,22 @@ def test_image_scale_and_shift_are_recovered_from_colour_edges():
     assert iou(moved) - iou(shift_only) > 0.03, (iou(moved), iou(shift_only))
     # registered images stay as they are, with the scale search on
     assert estimate_image_warp(color, labels, 16, max_scale=0.06).is_identity
+
+
+def test_grabcut_that_disagrees_with_the_depth_mask_is_not_taken():
+    rng = np.random.default_rng(16)
+    color = np.clip(rng.normal((140, 100, 60), 6, (120, 160, 3)), 0, 255).astype(np.uint8)  # wood-like
+    color[40:80, 40:80] = (210, 40, 40)  # a red square
+    square = np.zeros((120, 160), bool)
+    square[40:80, 40:80] = True
+    depth_mask = square.copy()
+    depth_mask[40:80, 80:92] = True  # the depth mask also covers a 12 px strip of table
+    trimmed = grabcut_refine(color, depth_mask, 3, 15)  # 15 px erosion: the strip is not sure foreground
+    # sharp colour edge: GrabCut keeps the square to within its 1-2 px border
+    assert (trimmed & square).sum() / (trimmed | square).sum() > 0.95
+    # ... which overlaps the depth mask by 1600 / 2080 = 0.77 < 0.8: the depth mask wins
+    kept = grabcut_refine(color, depth_mask, 3, 15, min_agreement=0.8)
+    assert np.array_equal(kept, depth_mask)
 
 
 # ---------------------------------------------------------------- bad input

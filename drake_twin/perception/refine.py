@@ -146,10 +146,14 @@ def shift_mask(mask: np.ndarray, dv: int, du: int) -> np.ndarray:
     return out
 
 
-def grabcut_refine(color: np.ndarray, mask: np.ndarray, iterations: int, margin: int) -> np.ndarray:
+def grabcut_refine(color: np.ndarray, mask: np.ndarray, iterations: int, margin: int, *,
+                   min_agreement: float = 0.0) -> np.ndarray:
     """Refine ``mask`` by GrabCut in its bounding box grown by ``margin`` pixels: the
     eroded mask is sure foreground, the mask probable foreground, a ``margin`` ring
-    probable background, the rest of the box sure background."""
+    probable background, the rest of the box sure background. The depth mask is kept
+    instead when GrabCut keeps less than half of it, or when the two overlap by an IoU
+    below ``min_agreement`` (the colour model failed: an object coloured like the table
+    or its neighbour)."""
     import cv2
 
     v, u = np.nonzero(mask)
@@ -174,7 +178,11 @@ def grabcut_refine(color: np.ndarray, mask: np.ndarray, iterations: int, margin:
     out[v0:v1, u0:u1] = (labels == cv2.GC_FGD) | (labels == cv2.GC_PR_FGD)
     # colour that cannot tell object from table (a brown box on wood) may lose most of
     # the mask: then the depth mask is the better answer
-    return out if out.sum() >= 0.5 * mask.sum() else mask
+    if out.sum() < 0.5 * mask.sum():
+        return mask
+    if min_agreement > 0 and (out & mask).sum() < min_agreement * (out | mask).sum():
+        return mask
+    return out
 
 
 def flat_dark_masks(color: np.ndarray, on_table: np.ndarray, claimed: np.ndarray, *, dark_value: int,

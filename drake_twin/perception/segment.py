@@ -95,6 +95,7 @@ class SegmenterConfig:
     align_scale_step: float = 0.005  # grid step of that scale search
     grabcut_iterations: int = 3  # > 0: snap each mask to colour edges (depth and colour may be misregistered)
     grabcut_margin_px: int = 15
+    grabcut_min_agreement: float = 0.8  # > 0: keep the depth mask where GrabCut's IoU with it is below this
     describe: bool = True
 
     def __post_init__(self) -> None:
@@ -352,7 +353,8 @@ def segment_scene(view: CameraView, config: SegmenterConfig | None = None, *, rn
             m = cv2.morphologyEx(m.astype(np.uint8), cv2.MORPH_CLOSE, close).astype(bool)
             m &= (claimed == 0) | (claimed == i + 1)
         if config.grabcut_iterations > 0:
-            m = grabcut_refine(view.color, m, config.grabcut_iterations, config.grabcut_margin_px)
+            m = grabcut_refine(view.color, m, config.grabcut_iterations, config.grabcut_margin_px,
+                               min_agreement=config.grabcut_min_agreement)
             m &= (claimed == 0) | (claimed == i + 1)
         segment.mask = m
         if config.describe:
