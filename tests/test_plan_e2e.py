@@ -65,6 +65,21 @@ def test_run_folder_contents(loop):
     assert all(c["label"] is None for c in cands if not c["reachable"])  # unreachable ones are not rolled out
 
 
+def test_the_plan_takes_the_most_robust_of_the_best_successes(loop):
+    cands = json.loads((loop["root"] / "run_place/candidates.json").read_text())["data"]["candidates"]
+    checked = [c for c in cands if "robust" in c]
+    good = [c for c in cands if c["label"] is not None and c["label"] > 0]
+    # the robust_top (8) most probable successes, or all of them when fewer
+    assert len(checked) == min(8, len(good))
+    top = sorted(good, key=lambda c: -c["probability"])[:len(checked)]
+    assert {c["index"] for c in checked} == {c["index"] for c in top}
+    for c in checked:  # 4 perturbed rollouts each, success = their mean (exact: 4 labels of 0 / 1)
+        assert len(c["robust_successes"]) == 4 and c["robust"] == np.mean(c["robust_successes"])
+    # the chosen one is the most robust (its trajectory was free: the loop succeeded)
+    chosen = cands[loop["place"].metadata["candidate"]]
+    assert chosen["robust"] == max(c["robust"] for c in checked)
+
+
 def test_resume_reuses_rollouts_and_gives_the_same_plan(loop):
     run = loop["root"] / "run_place"
     again = plan(loop["root"] / "ep1", loop["config"], out_dir=run, seed=0)
@@ -148,3 +163,7 @@ def test_config_rejects_bad_values():
         load_config(PlanConfig, "phase: sideways\n")
     with pytest.raises(ConfigError, match="num_candidates"):
         load_config(PlanConfig, "candidates: {num_candidates: 0}\n")
+    with pytest.raises(ConfigError, match="robust_top"):
+        load_config(PlanConfig, "robust_top: -1\n")
+    with pytest.raises(ConfigError, match="aligned_fraction"):
+        load_config(PlanConfig, "candidates: {canonical_fraction: 0.8, aligned_fraction: 0.3}\n")

@@ -460,12 +460,43 @@ class PlacePhase(_Phase):
             for r, p in zip(sim, probs):
                 r["probability"] = float(p)
             self.timings["ranker_s"] = time.perf_counter() - t
+            self.robust_check(scene, c, rows, judge)
         data = {"phase": "place", "candidates": rows, "timings": {k: round(v, 3) for k, v in self.timings.items()}}
         if hasattr(judge, "disagreements"):  # BothJudge: the rollouts the two judges saw differently
             data["disagreements"] = judge.disagreements
             log.info("judges: %d disagreement(s) between the geometric and the VLM judge", len(judge.disagreements))
         self.folder.store("candidates.json", key, data)
         return data
+
+    def robust_check(self, scene, c, rows: list[dict], judge) -> None:
+        """The ``robust_top`` most probable simulated successes rolled out again under
+        ``robust_perturbations`` (pose, friction and mass noise): each row gets
+        ``robust`` (the mean success) and ``robust_successes``; the plan prefers the most
+        robust. A stacked cube 17 mm off its support's centre settles in the nominal
+        rollout and slides off in the world. Geometric judges only (a VLM judge would be
+        asked K times more)."""
+        import dataclasses
+
+        from drake_twin.planning._simulate import make_rollout_executor, roll_out
+        from drake_twin.planning.judges import GeometricJudge
+
+        n = self.config.robust_top
+        good = sorted((r for r in rows if r["label"] is not None and r["label"] > 0),
+                      key=lambda r: (-r.get("probability", r["label"]), r["index"]))[:n]
+        if not good or not isinstance(judge, GeometricJudge):
+            return
+        t = time.perf_counter()
+        sub = dataclasses.replace(c, reachable=np.isin(np.arange(len(c)), [r["index"] for r in good]))
+        with make_rollout_executor(scene, self.config.executor) as executor:
+            results = roll_out(executor, sub, seed=self.config.random_seed + 1, perturbations=self.config.robust_perturbations,
+                               judge=judge, camera_at=None)
+        for r in good:
+            res = results[r["index"]]
+            successes = [float(x) for x in (res.successes or [0.0])]
+            r.update(robust=float(np.mean(successes)), robust_successes=successes)
+        self.timings["robust_s"] = time.perf_counter() - t
+        log.info("robustness: %d best successes x %d perturbed rollouts: %s in %.1f s", len(good),
+                 self.config.robust_perturbations.count, [round(r["robust"], 2) for r in good], self.timings["robust_s"])
 
     def camera_at(self, region) -> tuple | None:
         """``(p_W_center, OutcomeCameraConfig)``: the outcome camera aimed at ``region``'s
@@ -493,7 +524,7 @@ class PlacePhase(_Phase):
         if not good:
             raise PlanningError(f"no placement candidate succeeded in simulation ({len(rows)} reachable ones rolled out, "
                                 f"condition {condition})")
-        good.sort(key=lambda r: (-r.get("probability", r["label"]), -r["label"], r["index"]))
+        good.sort(key=lambda r: (-r.get("robust", -1.0), -r.get("probability", r["label"]), -r["label"], r["index"]))
         t = time.perf_counter()
         checker = SceneChecker(scene, penetration_tolerance=tcfg.penetration_tolerance)
         q0 = self.q_current()

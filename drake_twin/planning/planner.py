@@ -67,6 +67,8 @@ class PlanConfig:
     scene as welded fitted twins, so trajectories avoid them.
     ``vlm``: the OpenAI-compatible server the ``vlm`` / ``both`` judges ask (None:
     no VLM; ``plan(vlm=...)`` may pass a client instead).
+    ``robust_top``: the most probable simulated successes rolled out again under
+    ``robust_perturbations`` (0: off); the plan takes the most robust of them.
     ``executor``: where the candidate rollouts run (serial, a process pool, Ray);
     every kind gives the same candidates and plan for a seed."""
 
@@ -79,6 +81,9 @@ class PlanConfig:
     twin: TwinConfig = field(default_factory=TwinConfig)
     candidates: CandidateConfig = field(default_factory=CandidateConfig)
     perturbations: PerturbationConfig = field(default_factory=lambda: PerturbationConfig(count=1))
+    robust_top: int = 8
+    robust_perturbations: PerturbationConfig = field(default_factory=lambda: PerturbationConfig(
+        count=4, include_nominal=False, position_sigma=0.005, rotation_sigma=0.05))
     sim: SimSettings = field(default_factory=SimSettings)
     weld_targets: bool = True
     judge: JudgeConfig = field(default_factory=JudgeConfig)
@@ -91,8 +96,8 @@ class PlanConfig:
     obstacles: bool = True
 
     def __post_init__(self):
-        if self.max_grasps < 1 or self.top_k < 0:
-            raise ValueError("max_grasps must be >= 1 and top_k >= 0")
+        if self.max_grasps < 1 or self.top_k < 0 or self.robust_top < 0:
+            raise ValueError("max_grasps must be >= 1, top_k >= 0 and robust_top >= 0")
 
 
 def decide_phase(episode: Episode, config: PlanConfig, phase: str | None = None) -> str:
