@@ -77,7 +77,10 @@ def _trials(library: str, held: bool, trials: int, seed: int):
         rng = np.random.default_rng([seed, trial, zlib.crc32(library.encode()), int(held)])
         exclude = None
         if held:
-            X_WO, exclude = table_i.held_pose(world, V_O, rng)
+            try:
+                X_WO, exclude = table_i.held_pose(world, V_O, rng)
+            except RuntimeError:  # no reachable grasp for this trial's random draws: no observation
+                continue
         else:
             X_WO = make_transform(rotation_from_axis_angle([0, 0, 1], rng.uniform(-np.pi, np.pi)),
                                   [0.35 + rng.uniform(-0.05, 0.05), rng.uniform(-0.05, 0.05), 0.0005])
