@@ -152,3 +152,15 @@ def test_simplified_rejects_a_bad_face_count(scene):
     _, renderer, _, _ = scene
     with pytest.raises(DrakeTwinError, match="max_faces must be an integer >= 4"):
         renderer.simplified(2)
+
+
+def test_vectorised_rotation_set_equals_the_per_quaternion_formula():
+    from drake_twin.geometry import rotation_from_quaternion
+    from drake_twin.twin.align.rotations import _rotations_from_quaternions
+
+    q = np.random.default_rng(5).normal(size=(50, 4))
+    expected = np.stack([rotation_from_quaternion(qi) for qi in q])
+    # the same arithmetic, row-wise instead of one quaternion at a time: float64 rounding
+    np.testing.assert_allclose(_rotations_from_quaternions(q), expected, rtol=0, atol=1e-14)
+    with pytest.raises(DrakeTwinError, match="finite, non-zero norm"):
+        _rotations_from_quaternions(np.zeros((2, 4)))

@@ -5,7 +5,6 @@ from __future__ import annotations
 import numpy as np
 
 from drake_twin.errors import DrakeTwinError
-from drake_twin.geometry import rotation_from_quaternion
 
 __all__ = ["super_fibonacci_rotations", "rotation_distances", "covering_radius"]
 
@@ -24,7 +23,22 @@ def super_fibonacci_rotations(n: int) -> np.ndarray:
     r, R = np.sqrt(t), np.sqrt(1.0 - t)
     alpha, beta = 2.0 * np.pi * s / _PHI, 2.0 * np.pi * s / _PSI
     q = np.column_stack([r * np.sin(alpha), r * np.cos(alpha), R * np.sin(beta), R * np.cos(beta)])
-    return np.stack([rotation_from_quaternion(qi) for qi in q])
+    return _rotations_from_quaternions(q)
+
+
+def _rotations_from_quaternions(q_wxyz: np.ndarray) -> np.ndarray:
+    """``(n, 3, 3)`` rotations of quaternions ``(n, 4)`` ``[w, x, y, z]`` (normalised here):
+    :func:`drake_twin.geometry.rotation_from_quaternion` for all rows at once."""
+    q = np.asarray(q_wxyz, dtype=float)
+    norm = np.linalg.norm(q, axis=1)
+    if not np.all(np.isfinite(norm) & (norm >= 1e-12)):
+        raise DrakeTwinError("quaternions must have a finite, non-zero norm")
+    w, x, y, z = (q / norm[:, None]).T
+    return np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], axis=-1),
+        np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], axis=-1),
+        np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], axis=-1),
+    ], axis=1)
 
 
 def rotation_distances(R_a: np.ndarray, R_b: np.ndarray) -> np.ndarray:
@@ -37,6 +51,5 @@ def rotation_distances(R_a: np.ndarray, R_b: np.ndarray) -> np.ndarray:
 def covering_radius(rotations: np.ndarray, rng: np.random.Generator, *, samples: int = 20000) -> float:
     """Monte-Carlo estimate (radians) of the covering radius of ``rotations``: the largest
     angle from a uniformly random rotation to its nearest member of the set."""
-    q = rng.normal(size=(samples, 4))
-    R = np.stack([rotation_from_quaternion(qi) for qi in q])
+    R = _rotations_from_quaternions(rng.normal(size=(samples, 4)))
     return float(rotation_distances(R, rotations).min(axis=1).max())
