@@ -196,13 +196,15 @@ def _errors(result, X_WO: np.ndarray, c_O, extent, points, sym, elapsed) -> dict
             "coarse": result.timings.get("coarse", np.nan), "X_est": result.X_WO, "scale": result.scale}
 
 
-def align_both(mesh_G, obs, X_WO, c_O, extent, points, sym, *, seed: int, exclude=None) -> dict:
+def align_both(mesh_G, obs, X_WO, c_O, extent, points, sym, *, seed: int, exclude=None,
+               config: AlignConfig | None = None) -> dict:
     """Both methods on one observation: ``{method: row}`` (a raised error is a failed row)."""
     out = {}
+    config = config or AlignConfig()
     for method, align in METHODS:
         start = time.perf_counter()
         try:
-            result = align(mesh_G, obs, AlignConfig(), rng=np.random.default_rng(seed), exclude_fn=exclude)
+            result = align(mesh_G, obs, config, rng=np.random.default_rng(seed), exclude_fn=exclude)
         except Exception as exc:  # a failure is a failed trial, recorded with its reason
             out[method] = {"ok": False, "mssd": np.inf, "add": np.inf, "adds": np.inf, "rot": np.inf,
                            "trans": np.inf, "rmse": np.nan, "time": time.perf_counter() - start,
@@ -213,7 +215,7 @@ def align_both(mesh_G, obs, X_WO, c_O, extent, points, sym, *, seed: int, exclud
 
 
 def run_row(library: str, grasped: bool, trials: int, seed: int, failures: list | None = None, *,
-            texture: bool = True) -> dict:
+            texture: bool = True, config: AlignConfig | None = None) -> dict:
     from drake_twin.world import build_world, load_scenario
 
     world = build_world(load_scenario(_scenario(library, grasped)))
@@ -222,12 +224,16 @@ def run_row(library: str, grasped: bool, trials: int, seed: int, failures: list 
     points = model_points(true_mesh)
     c_O = (V_O.min(0) + V_O.max(0)) / 2
     sym = symmetry_transforms(SYMMETRY[library], c_O)
-    results = {"two_stage": [], "direct": [], "skipped": 0}
+    results = {"two_stage": [], "direct": [], "skipped": 0, "unreachable": 0}
     for trial in range(trials):
         rng = np.random.default_rng([seed, trial, zlib.crc32(library.encode()), int(grasped)])
         exclude = None
         if grasped:
-            X_WO, exclude = held_pose(world, V_O, rng)
+            try:
+                X_WO, exclude = held_pose(world, V_O, rng)
+            except RuntimeError:  # no reachable grasp for this trial's draws: not an alignment trial
+                results["unreachable"] += 1
+                continue
         else:
             X_WO = make_transform(rotation_from_axis_angle([0, 0, 1], rng.uniform(-np.pi, np.pi)),
                                   [0.35 + rng.uniform(-0.05, 0.05), rng.uniform(-0.05, 0.05), 0.0005])
@@ -241,7 +247,7 @@ def run_row(library: str, grasped: bool, trials: int, seed: int, failures: list 
         if texture:
             mesh_G = transfer_texture(mesh_G, true_mesh, c_G, extent, rng)
         rows = align_both(mesh_G, Observation(mask, rendered.view), X_WO, c_G, extent, points, sym, seed=trial,
-                          exclude=exclude)
+                          exclude=exclude, config=config)
         for method, row in rows.items():
             results[method].append(row)
         if failures is not None and not rows["two_stage"]["ok"] and "X_est" in rows["two_stage"]:
@@ -286,6 +292,7 @@ HEADER = ["| object | condition | trials | two-stage % | direct % | paper % | MS
 def table_line(name, condition, res, paper) -> str:
     a, b = summary(res["two_stage"]), summary(res["direct"])
     skipped = f" (+{res['skipped']} unseen)" if res.get("skipped") else ""
+    skipped += f" (+{res['unreachable']} unreachable)" if res.get("unreachable") else ""
     raised = sum("error" in r for r in res["two_stage"])
     skipped += f" ({raised} raised)" if raised else ""
     return (f"| {name} | {condition} | {a['n']}{skipped} | {_fmt(a['rate'])} | {_fmt(b['rate'])} | {paper} | "
@@ -333,9 +340,14 @@ def main(argv=None) -> int:
     parser.add_argument("--failures", type=pathlib.Path, default=None, help="folder for overlays of failed poses")
     parser.add_argument("--texture", choices=("transferred", "none"), default="transferred",
                         help="generated meshes textured from the true one (Hunyuan3D-Paint's stand-in) or bare")
+    parser.add_argument("--config", default="{}", metavar="YAML",
+                        help="AlignConfig overrides as inline YAML, e.g. '{quarter_turn_hypotheses: false}'")
     parser.add_argument("--rows", nargs="*", default=None, metavar="NAME:free|held",
                         help="only these rows, e.g. 'foam box:free' 'mug:held' (default: all)")
     args = parser.parse_args(argv)
+    from drake_twin.config import load_config
+
+    config = load_config(AlignConfig, args.config)
     trials = args.trials or (1 if args.quick else 10)
     table = [(n, lib, p2, pd, False) for n, lib, p2, pd in FREE] + [(n, lib, p2, pd, True) for n, lib, p2, pd in GRASPED]
     if args.quick:
@@ -354,7 +366,8 @@ def main(argv=None) -> int:
         if library not in available:
             lines.append(f"| {name} | {condition} | – | skipped: '{library}' needs ../shared/data |")
             continue
-        res = run_row(library, grasped, trials, args.seed, failures, texture=args.texture == "transferred")
+        res = run_row(library, grasped, trials, args.seed, failures, texture=args.texture == "transferred",
+                      config=config)
         paper = "–" if paper2 is None else f"{paper2} / {paperd}"
         lines.append(table_line(f"{name} ({library}, {SYMMETRY[library]})", condition, res, paper))
         plotted.append((name, condition.split()[0], (summary(res["two_stage"])["rate"], summary(res["direct"])["rate"]),
@@ -368,7 +381,7 @@ def main(argv=None) -> int:
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     text = "\n".join([
         f"Alignment benchmark (Table I with ground truth): {trials} trial(s) per rendered row, seed {args.seed}, "
-        f"generated meshes {'textured' if args.texture == 'transferred' else 'untextured'}, "
+        f"generated meshes {'textured' if args.texture == 'transferred' else 'untextured'}, AlignConfig {args.config}, "
         f"{time.perf_counter() - start:.0f} s, load average {load:.1f} on {os.cpu_count()} cores at the end. "
         f"Success: MSSD < {MSSD_FRACTION * 100:.0f} % of the diameter (symmetry-aware); medians over all trials; "
         f"RMSE is the method's inlier RMSE (mean). Not run: {NOT_AVAILABLE}.", "", *lines, ""])

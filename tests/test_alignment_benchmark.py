@@ -203,3 +203,13 @@ def test_rows_option_selects_and_rejects_names():
     assert bench.select_rows(table, ["mug:held"]) == [table[1]]
     with pytest.raises(SystemExit, match=r"unknown row\(s\) \['cup:free'\]; valid rows: \['mug:free', 'mug:held'\]"):
         bench.select_rows(table, ["cup:free"])
+
+
+def test_table_line_counts_unreachable_held_trials():
+    """A held trial without a reachable grasp is left out of the rates and said so."""
+    row = {"ok": True, "mssd": 0.02, "add": 0.002, "adds": 0.001, "rot": 0.01, "trans": 0.001, "rmse": 0.002,
+           "time": 1.0, "coarse": 0.5}
+    line = bench.table_line("mug", "held", {"two_stage": [row], "direct": [dict(row, ok=False)], "skipped": 0,
+                                            "unreachable": 2}, "–")
+    cells = [c.strip() for c in line.split("|")]
+    assert cells[3] == "1 (+2 unreachable)" and cells[4] == "100.0" and cells[5] == "0.0"  # exact counts
