@@ -24,7 +24,8 @@ def scene():
     to 1536 faces, so a 1000-face render copy is a real decimation."""
     mesh = trimesh.util.concatenate([trimesh.creation.box((1.0, 0.4, 0.3)),
                                      trimesh.creation.box((0.3, 0.8, 0.3), transform=make_transform(None, [0.35, 0.4, 0]))])
-    mesh = trimesh.Trimesh(mesh.vertices - mesh.bounds.mean(axis=0), mesh.faces).subdivide().subdivide().subdivide()
+    mesh = trimesh.Trimesh(mesh.vertices - mesh.bounds.mean(axis=0), mesh.faces)
+    mesh = mesh.subdivide().subdivide().subdivide()
     renderer = MeshRenderer(mesh)
     X_WC = look_at([0.6, 0.2, 0.4], [0.0, 0.0, 0.0])
     X_WO = make_transform(rotation_from_axis_angle([0.2, 1.0, 0.4], 2.0))
