@@ -437,13 +437,34 @@ def test_real_m2t2_scene_01_iou():
     assert np.degrees(np.arccos(result.table.normal_W[2])) < 1.0
     assert abs(result.table.offset) < 0.01
     ious = match_masks_iou(capture.instance_masks, [s.mask for s in result.segments])
-    # measured 0.811 over 8 objects (benchmarks/results/segmentation.md); 0.05 margin
+    # measured 0.851 over 8 objects (benchmarks/results/segmentation.md); 0.05 margin
     # for GrabCut / RANSAC differences across OpenCV and BLAS builds
-    assert np.mean(list(ious.values())) > 0.76, ious
-    # the black cable (59 % valid depth, flat) comes from the dark-flat-object step:
-    # measured 0.499, 0.1 margin
-    assert ious["obj_6"] > 0.4, ious
+    assert np.mean(list(ious.values())) > 0.80, ious
+    # the black cable (59 % valid depth, flat) comes from the dark-flat-object step plus
+    # the coil's depth segment it absorbs: measured 0.692, 0.1 margin
+    assert ious["obj_6"] > 0.59, ious
     assert ious["toy_plane"] > 0.8  # the four labelled parts come out as one object
     # the granola box held in the gripper is not a table object
     held = capture.held_masks["obj_9"]
     assert max((s.mask & held).sum() / max(held.sum(), 1) for s in result.segments) < 0.1
+
+
+@pytest.mark.needs_data
+def test_real_m2t2_scene_03_touching_objects_are_cut():
+    if not (data_dir() / "m2t2_real_world" / "03").is_dir():
+        pytest.skip(f"M2T2 real scenes not found under {data_dir()} (set DRAKE_TWIN_DATA)")
+    import dataclasses
+
+    from drake_twin.perception.real_data import load_m2t2_scene, m2t2_robot_mask_fn, match_masks_iou
+
+    capture = load_m2t2_scene("03")
+    cfg = dataclasses.replace(SegmenterConfig(), workspace_W=tuple(capture.workspace_W))
+    result = segment_scene(capture.episode.view, cfg, rng=np.random.default_rng(0),
+                           robot_mask_fn=m2t2_robot_mask_fn(capture.episode.robot_state.X_WG))
+    ious = match_masks_iou(capture.instance_masks, [s.mask for s in result.segments])
+    # the cheez-it box, the yellow cup in front of it and the bowl touching the cup are one
+    # depth cluster; the colour-and-crease split cuts them (0 for the cup before it).
+    # Measured 0.934 / 0.962 / 0.803; 0.1 margin for OpenCV / BLAS differences
+    assert ious["obj_1"] > 0.83 and ious["obj_2"] > 0.86 and ious["obj_3"] > 0.7, ious
+    # measured 0.721 over 5 objects (the spray bottle top behind the granola box stays 0)
+    assert np.mean(list(ious.values())) > 0.67, ious
