@@ -48,7 +48,7 @@ def _image(crop, downsample: int):
 
 def splat_scores(samples: tuple[np.ndarray, np.ndarray], rotations: np.ndarray, crop, p_VO: np.ndarray,
                  scale0: float, m_o: np.ndarray, config: AlignConfig, *, downsample: int = 2,
-                 chunk: int = 60) -> np.ndarray:
+                 chunk: int = 20) -> np.ndarray:
     """Pre-filter scores ``(n,)`` of the hypotheses ``R_VO = rotations[i]`` placed at
     ``p_VO[i]`` (V frame, m) with scale ``scale0``; ``m_o`` is the observed visible
     centroid in V. Higher is better, comparable only among themselves."""
