@@ -133,7 +133,8 @@ def _merge_regions(region: np.ndarray, pairs: np.ndarray, chroma: np.ndarray, cr
     they share most pairs with; regions whose boundary is smooth (the median
     ``crease`` of the neighbour pairs in ``pairs`` along it at most ``max_crease``) join,
     so a face's print joins its face before alike colour can join it to a touching
-    object; regions whose mean chroma differ by less than ``min_colour_delta`` join.
+    object; the two regions whose mean chroma differ least, if by less than
+    ``min_colour_delta``, join.
     Returns (M,) int."""
     region = np.unique(region, return_inverse=True)[1]
     while True:
@@ -158,14 +159,16 @@ def _merge_regions(region: np.ndarray, pairs: np.ndarray, chroma: np.ndarray, cr
             first[1:] = src[order][1:] != src[order][:-1]
             region = _union(region, src[order][first], dst[order][first])
             continue
-        join = smooth >= 0.5
-        if not join.any():
+        join = smooth >= 0.5  # the median crease along the boundary is within max_crease
+        if not join.any():  # alike colour: one pair at a time, closest first, so no chain A~B~C joins A and C
             mean = np.zeros((r, 2))
             np.add.at(mean, region, chroma)
             mean /= size[:, None]
-            join = np.linalg.norm(mean[a] - mean[b], axis=1) < min_colour_delta
-        if not join.any():
-            return region
+            colour = np.linalg.norm(mean[a] - mean[b], axis=1)
+            best = int(np.argmin(colour))
+            if colour[best] >= min_colour_delta:
+                return region
+            join = np.arange(len(a)) == best
         region = _union(region, a[join], b[join])
 
 
