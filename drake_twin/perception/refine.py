@@ -79,7 +79,8 @@ def estimate_image_warp(color: np.ndarray, labels: np.ndarray, max_shift: int, *
                         scale_step: float = 0.005, registered_px: float = 1.0, min_gain: float = 0.1) -> ImageWarp:
     """The :class:`ImageWarp` that moves the outlines of ``labels`` ((H, W) int, 0 = none;
     the depth segments' pixels) onto the colour edges of ``color`` (H, W, 3): the scales
-    within ``1 +- max_scale`` (grid of ``scale_step``, each axis on its own) and shift
+    within ``1 +- max_scale`` (grid of ``scale_step``, each axis on its own; searched
+    coarse to fine: every second grid scale, then the grid around the best) and shift
     within ``max_shift`` px minimising the mean (capped) distance from an outline pixel
     to the nearest colour edge. The identity when the unshifted outlines already lie
     within ``registered_px`` of the edges on average (registered images: the edges are
@@ -103,26 +104,36 @@ def estimate_image_warp(color: np.ndarray, labels: np.ndarray, max_shift: int, *
     # pad with the cap so shifts past the image border score as 'far from edges'
     padded = np.pad(dist, r, constant_values=_EDGE_CAP_PX).astype(np.float32)
     steps = int(np.floor(max_scale / scale_step + 1e-9)) if max_scale > 0 else 0
-    scales = 1.0 + scale_step * np.arange(-steps, steps + 1)
-    best, zero = (np.inf, identity), np.inf
-    for scale_v in scales:
-        vv = np.rint(scale_v * (v - centre_v) + centre_v).astype(np.int64)
-        for scale_u in scales:
+    scored: dict[tuple[int, int], tuple[float, ImageWarp, float]] = {}
+
+    def score(iv: int, iu: int) -> tuple[float, ImageWarp, float]:
+        """(mean edge distance, warp) of the best shift at the scales 1 + scale_step (iv, iu),
+        and the distance without shift."""
+        if (iv, iu) not in scored:
+            scale_v, scale_u = 1.0 + scale_step * iv, 1.0 + scale_step * iu
+            vv = np.rint(scale_v * (v - centre_v) + centre_v).astype(np.int64)
             uu = np.rint(scale_u * (u - centre_u) + centre_u).astype(np.int64)
             inside = (vv >= 0) & (vv < h) & (uu >= 0) & (uu < w)
-            if inside.sum() < 50:
-                continue
-            v0, v1, u0, u1 = vv[inside].min(), vv[inside].max() + 1, uu[inside].min(), uu[inside].max() + 1
-            template = np.zeros((v1 - v0, u1 - u0), np.float32)
-            template[vv[inside] - v0, uu[inside] - u0] = 1.0
-            # (2r+1, 2r+1) mean distance per shift
-            cost = cv2.matchTemplate(padded[v0:v1 + 2 * r, u0:u1 + 2 * r], template, cv2.TM_CCORR) / template.sum()
-            i, j = np.unravel_index(int(np.argmin(cost)), cost.shape)
-            if scale_v == 1.0 and scale_u == 1.0:
-                zero = float(cost[r, r])
-            if cost[i, j] < best[0]:
-                best = (float(cost[i, j]), ImageWarp(float(scale_v), float(scale_u), int(i - r), int(j - r),
-                                                     centre_v, centre_u))
+            scored[(iv, iu)] = (np.inf, identity, np.inf)
+            if inside.sum() >= 50:
+                v0, v1, u0, u1 = vv[inside].min(), vv[inside].max() + 1, uu[inside].min(), uu[inside].max() + 1
+                template = np.zeros((v1 - v0, u1 - u0), np.float32)
+                template[vv[inside] - v0, uu[inside] - u0] = 1.0
+                # (2r+1, 2r+1) mean distance per shift
+                cost = cv2.matchTemplate(padded[v0:v1 + 2 * r, u0:u1 + 2 * r], template, cv2.TM_CCORR) / template.sum()
+                i, j = np.unravel_index(int(np.argmin(cost)), cost.shape)
+                warp = ImageWarp(float(scale_v), float(scale_u), int(i - r), int(j - r), centre_v, centre_u)
+                scored[(iv, iu)] = (float(cost[i, j]), warp, float(cost[r, r]))
+        return scored[(iv, iu)]
+
+    # coarse to fine: every second scale of the grid, then the full grid around the best
+    coarse = [(iv, iu) for iv in range(-steps, steps + 1) for iu in range(-steps, steps + 1)
+              if iv % 2 == 0 and iu % 2 == 0]
+    centre = min(coarse, key=lambda k: score(*k)[0])
+    fine = [(iv, iu) for iv in range(centre[0] - 1, centre[0] + 2) for iu in range(centre[1] - 1, centre[1] + 2)
+            if abs(iv) <= steps and abs(iu) <= steps]
+    best = min((score(*k) for k in fine), key=lambda c: c[0])
+    zero = score(0, 0)[2]
     log.debug("estimate_image_warp: best %s mean edge distance %.2f, identity %.2f", best[1], best[0], zero)
     if zero < registered_px or best[0] > (1.0 - min_gain) * zero:
         return identity
