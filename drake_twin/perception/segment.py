@@ -17,7 +17,8 @@ Steps of :func:`segment_scene`:
    ``support_gap`` of the table are table objects (held objects and arm links float
    and are dropped). Each becomes a :class:`Segment`: its points' pixels form the
    mask, closed morphologically with a ``closing_px`` kernel, then (``grabcut_iterations``
-   > 0) snapped to colour edges by GrabCut. Before that (``align_max_shift_px`` > 0)
+   > 0) snapped to colour edges by GrabCut, kept only where it overlaps the depth
+   mask by an IoU of ``grabcut_min_agreement`` or more. Before that (``align_max_shift_px`` > 0)
    all masks move by the capture's depth-to-colour warp (a shift, and with
    ``align_max_scale`` > 0 a scale per axis), estimated from the colour edges
    (:func:`.refine.estimate_image_warp`): the M2T2 captures are misregistered by
@@ -31,7 +32,9 @@ Steps of :func:`segment_scene`:
    less than ``split_min_colour_delta`` stay one object (the world's open box).
 6. (``flat_dark_value`` > 0) dark objects lying flat with little valid depth
    (cables) are found by colour: dark pixels in the table's image region whose
-   depth is missing or off the table surface, away from the other segments.
+   depth is missing or off the table surface, away from the other segments; dark
+   depth segments lower than ``flat_max_height`` that touch one join it (a coil's
+   parts that do return depth).
 """
 
 from __future__ import annotations
