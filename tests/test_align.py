@@ -362,6 +362,7 @@ def test_color_rejects_the_quarter_turned_brick():
     right = _selection_score(renderer, crop, X_WO, scale, radius, config)
     wrong = _selection_score(renderer, crop, X_turned, scale, radius, config)
     # the holes correlate on the right pose only: measured 1.36 vs 0.93 (geometry 0.90 vs 0.91)
+    print("SEL", right, wrong)
     assert right - wrong > 0.2, (right, wrong)
     result = align_two_stage(mesh, observe_colored(mesh, X_WO, scale, np.random.default_rng(5)), config,
                              rng=np.random.default_rng(6))

@@ -66,7 +66,7 @@ class AlignConfig:
     quarter_turn_hypotheses: bool = True       # ... and turned +-90 deg about each box axis (ICP)
     refine_keep: int = 3                       # starts refined past the first round (best by selection score)
     free_space_weight: float = 0.5             # selection: - w_v (rendered pixels in front of an observed surface)
-    selection_color_weight: float = 2.0        # selection: + w (colour correlation, select.py), textured meshes only
+    selection_color_weight: float = 1.0        # selection: + w (colour correlation, select.py), textured meshes only
     direct_points: int = 5000                  # surface samples of the whole mesh in the direct baseline
 
     def __post_init__(self):
