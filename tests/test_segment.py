@@ -267,7 +267,8 @@ def test_touching_pieces_of_one_colour_are_not_split():
     base = "min_cluster_voxels: 10\nclosing_px: 0\ngrabcut_iterations: 0\nsplit_min_dynamic: 0.015\n"
     # the footprint alone cuts the waist (the two-colour test above); equal chroma keeps one object
     assert len(segment_scene(view, load_config(SegmenterConfig, base), rng=rng).segments) == 1
-    assert len(segment_scene(view, load_config(SegmenterConfig, base + "split_min_colour_delta: 0"), rng=rng).segments) == 2
+    shape_alone = base + "split_min_colour_delta: 0\njoin_alike_delta: 0"
+    assert len(segment_scene(view, load_config(SegmenterConfig, shape_alone), rng=rng).segments) == 2
 
 
 def _cup_before_box(cup_z0=0.0):
@@ -303,6 +304,22 @@ def test_coloured_part_that_does_not_reach_the_table_stays_with_its_object():
     truth = label > 0
     # one segment covering box and part: only the rims below min_height are missing
     assert (result.segments[0].mask & truth).sum() / (result.segments[0].mask | truth).sum() > 0.9
+
+
+def test_touching_clusters_of_one_colour_are_joined():
+    from drake_twin.perception.split import join_alike_touching
+
+    rng = np.random.default_rng(17)
+    blob = rng.uniform(0, 0.03, (300, 3))
+    p_W = np.vstack([blob, blob + [0.04, 0, 0], blob + [0.12, 0, 0]])  # gaps of 1 cm and 5 cm
+    labels = np.repeat([0, 1, 2], 300)
+    red, orange = np.array([200, 40, 30]), np.array([205, 50, 30])  # chromaticity 3 apart: alike
+    rgb = np.vstack([np.tile(red, (300, 1)), np.tile(orange, (300, 1)), np.tile(red, (300, 1))]).astype(np.uint8)
+    out = join_alike_touching(p_W, labels, rgb, link=0.012, max_colour_delta=12.0)
+    # 0 and 1 touch (1 cm < link) and are alike: one; 2 is 5 cm away: stays apart
+    assert len(np.unique(out[:600])) == 1 and out[600] != out[0] and len(np.unique(out)) == 2
+    rgb[300:600] = (230, 200, 40)  # yellow: 40+ apart in chromaticity, touching or not, stays apart
+    assert len(np.unique(join_alike_touching(p_W, labels, rgb, link=0.012, max_colour_delta=12.0))) == 3
 
 
 # ---------------------------------------------------------------- depth-to-colour registration
@@ -399,7 +416,9 @@ def test_bad_inputs_raise_clear_errors():
         load_config(SegmenterConfig, "align_max_shift_px: -1")
     with pytest.raises(ConfigError, match="0 <= align_max_scale < 0.5"):
         load_config(SegmenterConfig, "align_max_scale: -0.01")
-    with pytest.raises(ConfigError, match="colour_split_delta must be >= 0"):
+    with pytest.raises(ConfigError, match="join_alike_delta must be >= 0"):
+        load_config(SegmenterConfig, "join_alike_delta: -1")
+    with pytest.raises(ConfigError, match="colour_split_delta and join_alike_delta must be >= 0"):
         load_config(SegmenterConfig, "colour_split_delta: -1")
     with pytest.raises(ConfigError, match="colour_split_crease"):
         load_config(SegmenterConfig, "colour_split_crease: 0")

@@ -26,6 +26,9 @@ Steps of :func:`segment_scene`:
 5. (``colour_split_delta`` > 0) clusters are cut where regions of different colour
    meet at a crease (a cup in front of a box; :func:`.split.split_by_colour`); pieces
    that do not stand on the table themselves (a toy plane's wings) stay joined.
+   Last (``join_alike_delta`` > 0), touching clusters of alike colour are joined
+   (:func:`.split.join_alike_touching`: a bowl whose rim and far wall meet only
+   through its low floor).
    Then (``split_min_dynamic`` > 0) clusters whose top-down footprint has bulges joined
    by narrow necks (objects touching side by side) are cut by a watershed of the
    footprint's distance transform (:mod:`.split`); pieces whose mean chroma differ by
@@ -50,7 +53,7 @@ from drake_twin.episode import CameraView
 from drake_twin.perception.cloud import Cloud, PerceptionError, pixels_to_mask, voxel_downsample, world_cloud
 from drake_twin.perception.descriptors import ObjectDescriptors, describe_object, table_frame
 from drake_twin.perception.refine import ImageWarp, absorb_into_flat, estimate_image_warp, flat_dark_masks, grabcut_refine
-from drake_twin.perception.split import split_by_colour, split_touching
+from drake_twin.perception.split import join_alike_touching, split_by_colour, split_touching
 
 __all__ = ["SegmenterConfig", "TablePlane", "Segment", "SceneSegmentation", "fit_table_plane",
            "cluster_points", "segment_scene"]
@@ -87,6 +90,7 @@ class SegmenterConfig:
     colour_split_voxel: float = 0.006
     colour_split_normal_radius: float = 0.015
     colour_split_min_voxels: int = 20  # smaller pieces rejoin their neighbour
+    join_alike_delta: float = 12.0  # > 0: touching clusters whose chromaticity differ less than this are one object
     colour_split_min_support: float = 0.03  # pieces with fewer of their points within support_gap of the table are parts
     flat_dark_value: int = 50  # 0: off; else dark (HSV value below this) flat objects with little depth, e.g. cables
     flat_table_band: float = 0.004  # valid depth this close to the table is table, not a flat object
@@ -115,8 +119,9 @@ class SegmenterConfig:
             raise ValueError(f"split_min_colour_delta must be >= 0 (0: shape alone), got {self.split_min_colour_delta}")
         if self.align_max_shift_px < 0:
             raise ValueError(f"align_max_shift_px must be >= 0 (0: off), got {self.align_max_shift_px}")
-        if self.colour_split_delta < 0:
-            raise ValueError(f"colour_split_delta must be >= 0 (0: off), got {self.colour_split_delta}")
+        if self.colour_split_delta < 0 or self.join_alike_delta < 0:
+            raise ValueError(f"colour_split_delta and join_alike_delta must be >= 0 (0: off), got "
+                             f"{self.colour_split_delta}, {self.join_alike_delta}")
         if not (0 < self.colour_split_crease < np.pi and self.colour_split_voxel > 0 and self.colour_split_normal_radius > 0
                 and 0 <= self.colour_split_min_support < 1 and self.colour_split_min_voxels >= 1):
             raise ValueError("need 0 < colour_split_crease < pi radians, colour_split_voxel > 0, colour_split_normal_radius > 0, "
@@ -304,7 +309,7 @@ def segment_scene(view: CameraView, config: SegmenterConfig | None = None, *, rn
             outlines[cv2.morphologyEx(m, cv2.MORPH_CLOSE, close) > 0] = k + 1
         warp = estimate_image_warp(view.color, outlines, config.align_max_shift_px, max_scale=config.align_max_scale,
                                    scale_step=config.align_scale_step)
-    if config.split_min_dynamic > 0 or config.colour_split_delta > 0:
+    if config.split_min_dynamic > 0 or config.colour_split_delta > 0 or config.join_alike_delta > 0:
         v, u = warp.apply_pixels(above.pixels, shape).T
         lab = cv2.cvtColor(np.ascontiguousarray(view.color[:, :, :3]), cv2.COLOR_RGB2LAB)[v, u].astype(float)
     if config.colour_split_delta > 0:  # first: the footprint of objects in front of each other has no neck
@@ -319,6 +324,9 @@ def segment_scene(view: CameraView, config: SegmenterConfig | None = None, *, rn
                                 min_dynamic=config.split_min_dynamic, lab=lab,
                                 min_colour_delta=config.split_min_colour_delta,
                                 max_hue_delta_deg=config.split_max_hue_delta_deg)
+    if config.join_alike_delta > 0:
+        labels = join_alike_touching(above.p_W, labels, view.color[v, u, :3], link=config.cluster_distance,
+                                     max_colour_delta=config.join_alike_delta)
     segments: list[Segment] = []
     order = np.argsort(labels, kind="stable")
     bounds = np.searchsorted(labels[order], np.arange(labels.max(initial=-1) + 2))

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["split_touching", "split_by_colour"]
+__all__ = ["split_touching", "split_by_colour", "join_alike_touching", "chromaticity"]
 
 _MIN_SPLIT_POINTS = 50  # smaller clusters are never split
 _MIN_HUE_CHROMA = 15.0  # below this chroma (CIELAB, 0-255 scale) a hue angle is too noisy to compare
@@ -266,4 +266,38 @@ def split_by_colour(p_W: np.ndarray, labels: np.ndarray, rgb: np.ndarray, height
             if g != largest and size[g] >= min_piece_voxels:
                 out[members[piece[vox] == g]] = next_label
                 next_label += 1
+    return out
+
+
+def join_alike_touching(p_W: np.ndarray, labels: np.ndarray, rgb: np.ndarray, *, link: float,
+                        max_colour_delta: float) -> np.ndarray:
+    """Labels (N,) with clusters of ``p_W (N, 3)`` joined when some of their points are
+    closer than ``link`` and their mean :func:`chromaticity` (of ``rgb`` (N, 3)) differ by
+    less than ``max_colour_delta`` (one object whose core broke in two, e.g. a bowl's
+    rim and far wall joined only through its floor), closest colours first."""
+    from scipy.spatial import cKDTree
+
+    out = labels.copy()
+    count = labels.max(initial=-1) + 1
+    if count < 2:
+        return out
+    valid = np.flatnonzero(labels >= 0)
+    pairs = cKDTree(p_W[valid]).query_pairs(link, output_type="ndarray")
+    la, lb = labels[valid[pairs[:, 0]]], labels[valid[pairs[:, 1]]]
+    touching = {(int(min(a, b)), int(max(a, b))) for a, b in zip(la, lb) if a != b}
+    chroma = chromaticity(rgb[valid])
+    group = np.arange(count)
+    while touching:
+        size = np.bincount(group[labels[valid]], minlength=count).astype(float)
+        mean = np.zeros((count, 2))
+        np.add.at(mean, group[labels[valid]], chroma)
+        mean /= np.maximum(size, 1)[:, None]
+        a, b = min(touching, key=lambda t: np.linalg.norm(mean[t[0]] - mean[t[1]]))
+        if np.linalg.norm(mean[a] - mean[b]) >= max_colour_delta:
+            break
+        group[group == b] = a
+        touching = {(min(a if x == b else x, a if y == b else y), max(a if x == b else x, a if y == b else y))
+                    for x, y in touching} - {(a, a)}
+        touching = {t for t in touching if t[0] != t[1]}
+    out[valid] = group[labels[valid]]
     return out
