@@ -1,17 +1,18 @@
 """Choosing the pose among refined hypotheses.
 
-Two pieces, used by :func:`~drake_twin.twin.align.pipeline.align_two_stage`:
+Three pieces, used by :func:`~drake_twin.twin.align.pipeline.align_two_stage`:
 
 * :func:`box_turn_seeds` — extra refinement starts: the best coarse hypothesis turned
   180 degrees about each axis of the mesh's bounding box and (``quarter``) +-90
   degrees about each. These are the poses a near-symmetric object (a box, a brick, a
   bottle seen from the side) is most often confused with; the coarse grid may hold
   none of them near enough for ICP to find.
-* :func:`color_agreement` — for textured meshes, the normalised cross-correlation of
-  the rendered and observed colours where both see the object: invariant to the
-  lights' gain and offset, so the renderer's lights need not match the camera's.
-  Geometry alone cannot tell a brick turned 90 degrees about its near-square long
-  axis, or a bottle turned 180 degrees about its axis, from the truth; the print can.
+* :func:`color_agreement` — for textured meshes, the correlation of the rendered and
+  observed grey levels where both see the object, computed within groups of pixels whose
+  surface faces the same way (z-scores per group): the lights shade such a group alike up
+  to a gain, so the renderer's lights need not match the camera's. Geometry alone cannot
+  tell a brick turned 90 degrees about its near-square long axis, or a bottle turned 180
+  degrees about its axis, from the truth; the print can.
 * :func:`view_score` — a visibility-aware comparison of a hypothesis' re-rendered depth
   with the observation (higher is better): silhouette IoU, minus the truncated depth
   residual where both see the object, minus the *free-space violation* — the fraction
