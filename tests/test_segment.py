@@ -12,8 +12,8 @@ from drake_twin.geometry import CameraIntrinsics, look_at
 from drake_twin.paths import data_dir
 from drake_twin.perception.cloud import Cloud, PerceptionError, world_cloud
 from drake_twin.perception.descriptors import COLOUR_NAMES, describe_object, name_colour
-from drake_twin.perception.refine import (ImageWarp, estimate_image_shift, estimate_image_warp, grabcut_refine,
-                                         shift_mask)
+from drake_twin.perception.refine import (ImageWarp, estimate_image_shift, estimate_image_warp, fill_enclosed,
+                                         grabcut_refine, shift_mask)
 from drake_twin.perception.segment import SegmenterConfig, cluster_points, fit_table_plane, segment_scene
 
 # ---------------------------------------------------------------- ray casting
@@ -437,6 +437,22 @@ def test_bad_inputs_raise_clear_errors():
         segment_scene(view, rng=np.random.default_rng(0), robot_mask_fn=lambda p: np.zeros(3, bool))
 
 
+def test_fill_enclosed_fills_holes_but_not_other_objects():
+    ring = np.zeros((40, 40), bool)
+    ring[5:35, 5:35] = True
+    ring[12:28, 12:28] = False  # 16 x 16 hole: a bowl's inside without depth
+    inner = np.zeros_like(ring)
+    inner[16:24, 16:24] = True  # an 8 x 8 object seen inside it
+    bowl, cube = fill_enclosed([ring, inner])
+    # exact pixel counts (no tolerance needed): 30 x 30 minus the 8 x 8 object inside
+    assert bowl.sum() == 30 * 30 - 64 and not (bowl & inner).any()
+    assert np.array_equal(cube, inner)  # no hole, unchanged
+    open_ring = ring.copy()
+    open_ring[18:22, 28:35] = False  # a channel to the outside: not enclosed, not filled
+    assert fill_enclosed([open_ring])[0].sum() == open_ring.sum()
+    assert fill_enclosed([]) == []
+
+
 # ---------------------------------------------------------------- real M2T2 scene
 
 
@@ -483,7 +499,8 @@ def test_real_m2t2_scene_03_touching_objects_are_cut():
     ious = match_masks_iou(capture.instance_masks, [s.mask for s in result.segments])
     # the cheez-it box, the yellow cup in front of it and the bowl touching the cup are one
     # depth cluster; the colour-and-crease split cuts them (0 for the cup before it).
-    # Measured 0.934 / 0.962 / 0.803; 0.1 margin for OpenCV / BLAS differences
-    assert ious["obj_1"] > 0.83 and ious["obj_2"] > 0.86 and ious["obj_3"] > 0.7, ious
-    # measured 0.721 over 5 objects (the spray bottle top behind the granola box stays 0)
-    assert np.mean(list(ious.values())) > 0.67, ious
+    # Measured 0.934 / 0.962 / 0.978 (the bowl's inside, without depth, is a hole the
+    # mask encloses and fill_holes fills; 0.803 before); 0.1 margin for OpenCV / BLAS differences
+    assert ious["obj_1"] > 0.83 and ious["obj_2"] > 0.86 and ious["obj_3"] > 0.87, ious
+    # measured 0.756 over 5 objects (the spray bottle top behind the granola box stays 0)
+    assert np.mean(list(ious.values())) > 0.70, ious

@@ -10,6 +10,7 @@
 * :func:`flat_dark_masks`: dark flat objects (cables) with little valid depth, by colour;
   :func:`absorb_into_flat` joins the dark flat depth segments that touch them (the
   parts of a coil that did return depth).
+* :func:`fill_enclosed`: fill the holes a mask encloses (a bowl's inside without depth).
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 __all__ = ["ImageWarp", "estimate_image_warp", "estimate_image_shift", "shift_mask", "grabcut_refine",
-           "flat_dark_masks", "absorb_into_flat", "colour_edges"]
+           "flat_dark_masks", "absorb_into_flat", "colour_edges", "fill_enclosed"]
 
 log = logging.getLogger(__name__)
 
@@ -240,3 +241,20 @@ def absorb_into_flat(flat_masks: list[np.ndarray], masks: list[np.ndarray], abso
         groups = [g for j, g in enumerate(groups) if j not in touching] + [joined]
         absorbed[i] = True
     return groups, absorbed
+
+
+def fill_enclosed(masks: list[np.ndarray]) -> list[np.ndarray]:
+    """Each mask ((H, W) bool) with the holes it encloses filled, except the pixels of
+    the other masks (an object inside a box or bowl stays its own). Depth is often
+    missing or off on the inside of a bowl (steep, dark, specular), which leaves a
+    hole where the object is seen."""
+    from scipy.ndimage import binary_fill_holes
+
+    if not masks:
+        return []
+    count = np.sum(masks, axis=0)
+    out = []
+    for m in masks:
+        others = count - m.astype(count.dtype) > 0
+        out.append(m | (binary_fill_holes(m) & ~others))
+    return out

@@ -38,6 +38,8 @@ Steps of :func:`segment_scene`:
    depth is missing or off the table surface, away from the other segments; dark
    depth segments lower than ``flat_max_height`` that touch one join it (a coil's
    parts that do return depth).
+7. (``fill_holes``) every mask takes the holes it encloses, except other segments'
+   pixels (a bowl's inside without depth; a cube inside a box stays its own).
 """
 
 from __future__ import annotations
@@ -52,7 +54,8 @@ import numpy as np
 from drake_twin.episode import CameraView
 from drake_twin.perception.cloud import Cloud, PerceptionError, pixels_to_mask, voxel_downsample, world_cloud
 from drake_twin.perception.descriptors import ObjectDescriptors, describe_object, table_frame
-from drake_twin.perception.refine import ImageWarp, absorb_into_flat, estimate_image_warp, flat_dark_masks, grabcut_refine
+from drake_twin.perception.refine import (ImageWarp, absorb_into_flat, estimate_image_warp, fill_enclosed, flat_dark_masks,
+                                          grabcut_refine)
 from drake_twin.perception.split import join_alike_touching, split_by_colour, split_touching
 
 __all__ = ["SegmenterConfig", "TablePlane", "Segment", "SceneSegmentation", "fit_table_plane",
@@ -103,6 +106,7 @@ class SegmenterConfig:
     grabcut_iterations: int = 3  # > 0: snap each mask to colour edges (depth and colour may be misregistered)
     grabcut_margin_px: int = 15
     grabcut_min_agreement: float = 0.8  # > 0: keep the depth mask where GrabCut's IoU with it is below this
+    fill_holes: bool = True  # fill the holes a mask encloses, except other segments' pixels (a bowl's inside without depth)
     describe: bool = True
 
     def __post_init__(self) -> None:
@@ -370,6 +374,11 @@ def segment_scene(view: CameraView, config: SegmenterConfig | None = None, *, rn
         segment.mask = m
         if config.describe:
             segment.descriptors = describe_object(segment.cloud, table.normal_W, table.offset, view.color, m)
+    if config.fill_holes:  # descriptors keep the unfilled masks: their colour is the seen object's
+        filled = fill_enclosed([s.mask for s in segments] + flat_masks)
+        for segment, m in zip(segments, filled):
+            segment.mask = m
+        flat_masks = filled[len(segments):]
     for m in flat_masks:
         flat = cloud.select(m[cloud.pixels[:, 0], cloud.pixels[:, 1]])
         if robot_mask_fn is not None and len(flat) and np.mean(robot_mask_fn(flat.p_W)) > 0.5:
