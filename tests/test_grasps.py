@@ -183,3 +183,28 @@ def test_a_single_view_of_a_lying_cup_gives_collision_free_grasps_across_it():
     assert np.mean(hits <= config.max_collision_points) >= 0.9
     # A grasp whose centre moved up towards the cup's top passes the paper's instance filter.
     assert len(instance_filter(grasps, seen, 0.015)) >= 1
+
+
+def test_box_seen_end_on_is_grasped_across_its_hidden_sides():
+    # a 25 x 6 x 4 cm box seen from its +x end: only the top and that end face have points,
+    # so no two seen surfaces face each other within the gripper's 11 cm
+    rng = np.random.default_rng(3)
+    size = np.array([0.25, 0.06, 0.04])
+    centre = np.array([0.3, -0.25, 0.02])
+    top = rng.uniform(-0.5, 0.5, (1500, 3)) * size
+    top[:, 2] = size[2] / 2
+    end = rng.uniform(-0.5, 0.5, (300, 3)) * size
+    end[:, 0] = size[0] / 2
+    cloud = np.vstack([top, end]) + centre
+    camera = centre + [0.6, 0.0, 0.4]
+    bare = sample_antipodal_grasps(cloud, cloud, GraspConfig(box_completion=False), rng=np.random.default_rng(0),
+                                   table=TABLE, p_WCamera=camera)
+    assert len(bare) == 0
+    grasps = sample_antipodal_grasps(cloud, cloud, GraspConfig(), rng=np.random.default_rng(0), table=TABLE,
+                                     p_WCamera=camera)
+    assert len(grasps) > 0
+    best = grasps.ranked().select(np.arange(min(10, len(grasps))))
+    # across the 6 cm width (the footprint rectangle is fitted to 3 mm voxels: +-1 cm), never along the 25 cm length
+    assert np.all(np.abs(best.width - 0.06) < 0.01)
+    # contacts on the two long sides: y = centre +- 3 cm within 1 cm (rectangle fit of a noisy footprint)
+    np.testing.assert_allclose(np.sort(np.abs(best.contacts_W[:, :, 1] - centre[1]), axis=1), 0.03, atol=0.01)

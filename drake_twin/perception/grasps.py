@@ -34,7 +34,8 @@ from drake_twin.errors import PlanningError
 from drake_twin.perception.cloud import PerceptionError
 
 __all__ = ["GripperGeometry", "GraspConfig", "GraspSet", "estimate_normals", "gripper_boxes",
-           "points_in_gripper", "boxes_below_plane", "sample_antipodal_grasps", "instance_filter", "grasp_distances"]
+           "points_in_gripper", "boxes_below_plane", "sample_antipodal_grasps", "instance_filter", "grasp_distances",
+           "box_side_points"]
 
 log = logging.getLogger(__name__)
 
@@ -84,6 +85,7 @@ class GraspConfig:
     normal_neighbours: int = 16
     voxel_size: float = 0.003
     mirror_completion: bool = True
+    box_completion: bool = True  # no pair on the seen surface: try the footprint rectangle's sides
     approach_angles_deg: tuple[float, ...] = (0.0, -30.0, 30.0, -60.0, 60.0)
     max_approach_from_vertical_deg: float = 95.0
     # Grasp centre moved back along -z by these metres. 0.02 (within the Kinova pads'
@@ -239,6 +241,70 @@ def _frames(axis: np.ndarray, up: np.ndarray, angles: np.ndarray) -> np.ndarray:
     return np.stack([x, y, z], axis=-1)
 
 
+def _antipodal_pairs(p_obj, n_obj, partners, partner_n, observed, first, g, cos_mu: float, per_sample: int):
+    """``(i, j, quality)`` arrays: for each first contact ``p_obj[i]`` the best
+    ``per_sample`` partners ``partners[j]`` within the gripper's width whose normals
+    both lie inside the friction cone of the line between them (unseen partners x 0.7)."""
+    from scipy.spatial import cKDTree
+
+    tree = cKDTree(partners)
+    pairs_i, pairs_j, pair_q = [], [], []
+    for i, nbrs in zip(first, tree.query_ball_point(p_obj[first], g.max_width)):
+        j = np.asarray(nbrs, dtype=int)
+        d = partners[j] - p_obj[i]
+        dist = np.linalg.norm(d, axis=1)
+        ok = (dist >= max(g.min_width, 1e-4)) & (dist <= g.max_width - 2 * g.open_clearance + 1e-9)
+        j, d, dist = j[ok], d[ok], dist[ok]
+        a = d / dist[:, None]
+        c_i = -(a @ n_obj[i])  # the inward normal at i points along the line i -> j
+        c_j = np.einsum("ij,ij->i", a, partner_n[j])  # j's outward normal along +line
+        good = (c_i >= cos_mu) & (c_j >= cos_mu)
+        if not good.any():
+            continue
+        quality = np.minimum(c_i, c_j)[good] * np.where(observed[j[good]], 1.0, 0.7)
+        best = np.argsort(-quality)[:per_sample]
+        pairs_i += [i] * len(best)
+        pairs_j += list(j[good][best])
+        pair_q += list(quality[best])
+    return np.asarray(pairs_i, dtype=int), np.asarray(pairs_j, dtype=int), np.asarray(pair_q, dtype=float)
+
+
+def box_side_points(p_W: np.ndarray, up_W: np.ndarray, *, spacing: float) -> tuple[np.ndarray, np.ndarray]:
+    """Points ``(M, 3)`` and outward unit normals ``(M, 3)`` on the four vertical faces of
+    the minimum-area rectangle around the cloud's footprint (seen along ``up_W``),
+    between its lowest and highest points (``spacing`` m apart, 5 mm in from the ends)."""
+    import cv2
+
+    up = np.asarray(up_W, dtype=float) / np.linalg.norm(up_W)
+    e1 = np.cross(up, [1.0, 0.0, 0.0] if abs(up[0]) < 0.9 else [0.0, 1.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(up, e1)
+    uv = np.column_stack([p_W @ e1, p_W @ e2]).astype(np.float32)
+    corners = cv2.boxPoints(cv2.minAreaRect(uv)).astype(float)
+    h = p_W @ up
+    heights = np.arange(h.min() + 0.005, h.max() - 0.005 + 1e-9, spacing)
+    if len(heights) == 0:
+        heights = np.array([0.5 * (h.min() + h.max())])
+    centre = corners.mean(axis=0)
+    pts, normals = [], []
+    for a, b in zip(corners, np.roll(corners, -1, axis=0)):
+        edge = b - a
+        length = float(np.linalg.norm(edge))
+        if length < 1e-6:
+            continue
+        t = np.arange(0.005, length - 0.005 + 1e-9, spacing) / length
+        n = np.array([edge[1], -edge[0]]) / length
+        if n @ (0.5 * (a + b) - centre) < 0:
+            n = -n
+        q = a + np.outer(t, edge)
+        for z in heights:
+            pts.append(np.outer(q[:, 0], e1) + np.outer(q[:, 1], e2) + z * up)
+            normals.append(np.tile(n[0] * e1 + n[1] * e2, (len(q), 1)))
+    if not pts:
+        return np.zeros((0, 3)), np.zeros((0, 3))
+    return np.vstack(pts), np.vstack(normals)
+
+
 def sample_antipodal_grasps(p_obj_W: np.ndarray, p_scene_W: np.ndarray, config: GraspConfig | None = None, *,
                             rng: np.random.Generator, up_W=(0.0, 0.0, 1.0), p_WCamera: np.ndarray | None = None,
                             centre_W: np.ndarray | None = None,
@@ -277,30 +343,25 @@ def sample_antipodal_grasps(p_obj_W: np.ndarray, p_scene_W: np.ndarray, config: 
         partner_n = np.vstack([n_obj, n_mir])
         observed = np.r_[observed, np.zeros(len(p_mir), bool)]
     cos_mu = np.cos(np.radians(cfg.friction_angle_deg))
-    tree = cKDTree(partners)
-    first = rng.choice(len(p_obj), size=min(cfg.num_samples, len(p_obj)), replace=False)
-    pairs_i, pairs_j, pair_q = [], [], []
-    for i, nbrs in zip(first, tree.query_ball_point(p_obj[first], g.max_width)):
-        j = np.asarray(nbrs, dtype=int)
-        d = partners[j] - p_obj[i]
-        dist = np.linalg.norm(d, axis=1)
-        ok = (dist >= max(g.min_width, 1e-4)) & (dist <= g.max_width - 2 * g.open_clearance + 1e-9)
-        j, d, dist = j[ok], d[ok], dist[ok]
-        a = d / dist[:, None]
-        c_i = -(a @ n_obj[i])  # the inward normal at i points along the line i -> j
-        c_j = np.einsum("ij,ij->i", a, partner_n[j])  # j's outward normal along +line
-        good = (c_i >= cos_mu) & (c_j >= cos_mu)
-        if not good.any():
-            continue
-        quality = np.minimum(c_i, c_j)[good] * np.where(observed[j[good]], 1.0, 0.7)
-        best = np.argsort(-quality)[: cfg.pairs_per_sample]
-        pairs_i += [i] * len(best)
-        pairs_j += list(j[good][best])
-        pair_q += list(quality[best])
-    if not pairs_i:
+    side = 1.0 - np.abs(n_obj @ up)
+    first = rng.choice(len(p_obj), size=min(cfg.num_samples, len(p_obj)), replace=False,
+                       p=(side + 0.05) / (side + 0.05).sum())
+    pi, pj, quality = _antipodal_pairs(p_obj, n_obj, partners, partner_n, observed, first, g, cos_mu, cfg.pairs_per_sample)
+    if not len(pi) and cfg.box_completion:
+        # an object seen end-on shows no side that faces another across the gripper: the
+        # vertical faces of its footprint's minimum-area rectangle stand in for the hidden ones
+        p_box, n_box = box_side_points(p_obj, up, spacing=2 * cfg.voxel_size)
+        k = len(p_obj)
+        p_obj, n_obj = np.vstack([p_obj, p_box]), np.vstack([n_obj, n_box])
+        partners, partner_n = np.vstack([partners, p_box]), np.vstack([partner_n, n_box])
+        observed = np.r_[observed, np.zeros(len(p_box), bool)]
+        first = k + rng.choice(len(p_box), size=min(cfg.num_samples, len(p_box)), replace=False)
+        pi, pj, quality = _antipodal_pairs(p_obj, n_obj, partners, partner_n, observed, first, g, cos_mu,
+                                           cfg.pairs_per_sample)
+        log.info("antipodal sampler: no pair on the seen surface; %d pairs on the footprint box's sides", len(pi))
+    if not len(pi):
         log.info("antipodal sampler: no antipodal pair among %d samples", len(first))
         return GraspSet.empty()
-    pi, pj, quality = np.asarray(pairs_i), np.asarray(pairs_j), np.asarray(pair_q)
     c1, c2 = p_obj[pi], partners[pj]
     axis = (c2 - c1) / np.linalg.norm(c2 - c1, axis=1, keepdims=True)
     R = _frames(axis, up, np.radians(np.asarray(cfg.approach_angles_deg)))  # (P, A, 3, 3)
