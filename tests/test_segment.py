@@ -13,7 +13,7 @@ from drake_twin.paths import data_dir
 from drake_twin.perception.cloud import Cloud, PerceptionError, world_cloud
 from drake_twin.perception.descriptors import COLOUR_NAMES, describe_object, name_colour
 from drake_twin.perception.refine import (ImageWarp, estimate_image_shift, estimate_image_warp, fill_enclosed,
-                                         grabcut_refine, shift_mask)
+                                         flat_dark_masks, grabcut_refine, shift_mask)
 from drake_twin.perception.segment import SegmenterConfig, cluster_points, fit_table_plane, segment_scene
 
 # ---------------------------------------------------------------- ray casting
@@ -422,6 +422,8 @@ def test_bad_inputs_raise_clear_errors():
         load_config(SegmenterConfig, "colour_split_delta: -1")
     with pytest.raises(ConfigError, match="colour_split_crease"):
         load_config(SegmenterConfig, "colour_split_crease: 0")
+    with pytest.raises(ConfigError, match="flat_grow_px must be >= 0"):
+        load_config(SegmenterConfig, "flat_grow_px: -1")
     with pytest.raises(ConfigError, match="flat_dark_value <= 255"):
         load_config(SegmenterConfig, "flat_dark_value: 300")
     with pytest.raises(PerceptionError, match="need at least 5 points"):
@@ -453,6 +455,26 @@ def test_fill_enclosed_fills_holes_but_not_other_objects():
     assert fill_enclosed([]) == []
 
 
+def test_flat_dark_mask_grows_past_the_table_region():
+    # a dark cable (value 20) across a bright image; valid table depth on the left only,
+    # none on the cable itself: the part beyond the table's (closed) region is found only
+    # by growing the mask into touching dark pixels without table depth
+    color = np.full((60, 200, 3), 200, np.uint8)
+    color[25:35, 20:180] = 20
+    on_table = np.zeros((60, 200), bool)
+    on_table[:, :100] = True
+    on_table[25:35, 20:180] = False
+    claimed = np.zeros((60, 200), np.int32)
+    plain = flat_dark_masks(color, on_table, claimed, dark_value=50, min_area=1e-3)
+    grown = flat_dark_masks(color, on_table, claimed, dark_value=50, min_area=1e-3, grow_px=25)
+    assert len(plain) == 1 and len(grown) == 1
+    # the 41 px closing reaches ~20 px past the table's edge at u = 100; growth adds 25 px
+    # more, every added pixel cable (2 px slack for the opening / closing at the ends)
+    right = lambda m: np.flatnonzero(m.any(axis=0)).max()
+    assert abs(right(grown[0]) - right(plain[0]) - 25) <= 2, (right(plain[0]), right(grown[0]))
+    assert not (grown[0] & (color[:, :, 0] > 50)).any()
+
+
 # ---------------------------------------------------------------- real M2T2 scene
 
 
@@ -482,6 +504,26 @@ def test_real_m2t2_scene_01_iou():
     # the granola box held in the gripper is not a table object
     held = capture.held_masks["obj_9"]
     assert max((s.mask & held).sum() / max(held.sum(), 1) for s in result.segments) < 0.1
+
+
+@pytest.mark.needs_data
+def test_real_m2t2_scene_00_cable_past_the_table_edge():
+    if not (data_dir() / "m2t2_real_world" / "00").is_dir():
+        pytest.skip(f"M2T2 real scenes not found under {data_dir()} (set DRAKE_TWIN_DATA)")
+    import dataclasses
+
+    from drake_twin.perception.real_data import load_m2t2_scene, m2t2_robot_mask_fn, match_masks_iou
+
+    capture = load_m2t2_scene("00")
+    cfg = dataclasses.replace(SegmenterConfig(), workspace_W=tuple(capture.workspace_W))
+    result = segment_scene(capture.episode.view, cfg, rng=np.random.default_rng(0),
+                           robot_mask_fn=m2t2_robot_mask_fn(capture.episode.robot_state.X_WG))
+    ious = match_masks_iou(capture.instance_masks, [s.mask for s in result.segments])
+    # the cable coil behind the mustard bottle lies mostly past the table's depth region;
+    # flat_grow_px follows its dark pixels there: measured 0.504 (0.276 without), 0.1 margin
+    assert ious["obj_9"] > 0.4, ious
+    # measured 0.826 over 9 objects; 0.05 margin for GrabCut / RANSAC differences
+    assert np.mean(list(ious.values())) > 0.77, ious
 
 
 @pytest.mark.needs_data

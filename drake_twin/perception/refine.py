@@ -198,12 +198,14 @@ def grabcut_refine(color: np.ndarray, mask: np.ndarray, iterations: int, margin:
 
 
 def flat_dark_masks(color: np.ndarray, on_table: np.ndarray, claimed: np.ndarray, *, dark_value: int,
-                    min_area: float) -> list[np.ndarray]:
+                    min_area: float, grow_px: int = 0) -> list[np.ndarray]:
     """Masks of dark objects lying flat on the table (cables): depth cameras return
     little or nothing on them, so they are found by colour, as dark pixels inside the
     table's image region (``on_table`` (H, W) bool: valid depth on the table surface)
     whose depth is missing or off the table surface, away from ``claimed`` (H, W) int
-    (other segments, 0 = none). ``min_area``: fraction of the image."""
+    (other segments, 0 = none). ``min_area``: fraction of the image. ``grow_px`` > 0:
+    each mask then grows that many pixels (4-connected steps) into touching dark pixels
+    without table depth, inside the table's region or not (a coil at its back edge)."""
     import cv2
 
     table = on_table.astype(np.uint8)
@@ -216,7 +218,18 @@ def flat_dark_masks(color: np.ndarray, on_table: np.ndarray, claimed: np.ndarray
     candidate = cv2.morphologyEx(candidate, cv2.MORPH_CLOSE, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (15, 15)))
     count, comp, stats, _ = cv2.connectedComponentsWithStats(candidate, connectivity=8)
     min_px = min_area * claimed.shape[0] * claimed.shape[1]
-    return [comp == c for c in range(1, count) if stats[c, cv2.CC_STAT_AREA] >= min_px]
+    masks = [comp == c for c in range(1, count) if stats[c, cv2.CC_STAT_AREA] >= min_px]
+    if grow_px > 0 and masks:
+        allowed = ((value < dark_value) & (table == 0) & ~near).astype(np.uint8)
+        cross = cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))
+        grown = []
+        for m in masks:
+            g = m.astype(np.uint8)
+            for _ in range(grow_px):
+                g = cv2.dilate(g, cross) & (allowed | m.astype(np.uint8))
+            grown.append(g > 0)
+        masks = grown
+    return masks
 
 
 def absorb_into_flat(flat_masks: list[np.ndarray], masks: list[np.ndarray], absorbable: list[bool], *,

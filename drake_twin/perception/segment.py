@@ -37,7 +37,8 @@ Steps of :func:`segment_scene`:
    (cables) are found by colour: dark pixels in the table's image region whose
    depth is missing or off the table surface, away from the other segments; dark
    depth segments lower than ``flat_max_height`` that touch one join it (a coil's
-   parts that do return depth).
+   parts that do return depth). Each grows up to ``flat_grow_px`` into touching dark
+   pixels without table depth, past the table's region (a coil at the table's back edge).
 7. (``fill_holes``) every mask takes the holes it encloses, except other segments'
    pixels (a bowl's inside without depth; a cube inside a box stays its own).
 """
@@ -98,6 +99,7 @@ class SegmenterConfig:
     flat_dark_value: int = 50  # 0: off; else dark (HSV value below this) flat objects with little depth, e.g. cables
     flat_table_band: float = 0.004  # valid depth this close to the table is table, not a flat object
     flat_min_area: float = 5e-4  # fraction of the image a flat object must cover
+    flat_grow_px: int = 25  # > 0: flat objects grow this far (px) into touching dark pixels off the table's depth region
     flat_max_height: float = 0.04  # > 0: dark depth segments lower than this (metres) that touch a flat object join it
     closing_px: int = 5
     align_max_shift_px: int = 24  # > 0: shift the depth masks onto the colour edges (estimate_image_warp), up to this far
@@ -135,6 +137,8 @@ class SegmenterConfig:
         if not (0 <= self.align_max_scale < 0.5 and self.align_scale_step > 0):
             raise ValueError(f"need 0 <= align_max_scale < 0.5 (0: shift only) and align_scale_step > 0, got "
                              f"{self.align_max_scale}, {self.align_scale_step}")
+        if self.flat_grow_px < 0:
+            raise ValueError(f"flat_grow_px must be >= 0 (0: off), got {self.flat_grow_px}")
         if self.plane_iterations < 1 or self.plane_sample_points < 3 or self.min_cluster_voxels < 1 or self.closing_px < 0:
             raise ValueError("plane_iterations and min_cluster_voxels must be >= 1, closing_px >= 0")
 
@@ -348,7 +352,7 @@ def segment_scene(view: CameraView, config: SegmenterConfig | None = None, *, rn
     if config.flat_dark_value > 0:
         on_table = pixels_to_mask(cloud.pixels[np.abs(height) < config.flat_table_band], shape)
         flat_masks = flat_dark_masks(view.color, on_table, claimed, dark_value=config.flat_dark_value,
-                                     min_area=config.flat_min_area)
+                                     min_area=config.flat_min_area, grow_px=config.flat_grow_px)
         if config.flat_max_height > 0 and flat_masks:
             value = cv2.cvtColor(np.ascontiguousarray(view.color[:, :, :3]), cv2.COLOR_RGB2HSV)[:, :, 2]
             flat_dark = [bool(np.percentile(table.height(s.cloud.p_W), 90) < config.flat_max_height
