@@ -214,3 +214,19 @@ def test_region_frame_and_samples_survive_round_off_and_point_order(relation, op
     np.testing.assert_allclose(sample_translations(a, 40, np.random.default_rng(1)),
                                sample_translations(b, 40, np.random.default_rng(1)), atol=1e-9)
     assert a.R_WRegion[0, 0] > 0.7  # x axis the nearest of the four to world +x (yaw 0.3 rad)
+
+
+def test_centred_share_of_translations_gathers_at_the_region_centre():
+    top = np.array([[x, y, 0.045] for x in (-0.0225, 0.0225) for y in (-0.0225, 0.0225)] * 4) + [0.4, 0.1, 0.0]
+    region = interaction_region("stack_on", [TargetGeometry(np.vstack([top, top - [0, 0, 0.045]]))])
+    rng = np.random.default_rng(0)
+    p = sample_translations(region, 2000, rng, clearance=0.0, centred_fraction=0.5, centred_sigma=0.3)
+    r = np.abs(region.to_region(p)[:, :2]) / region.extent[:2]
+    assert np.all(r <= 1 + 1e-9)  # every release inside the region (round-off)
+    centred, uniform = r[:1000].max(axis=1), r[1000:].max(axis=1)
+    # within the inner 30 % of the half-extents: uniform 0.3^2 = 9 %, a normal of sigma 0.3 about
+    # 47 % (P(|z| < 1)^2 = 0.68^2, renormalised to the box); 1000 samples each: +-3 % noise
+    assert abs(np.mean(uniform < 0.3) - 0.09) < 0.03
+    assert np.mean(centred < 0.3) > 0.40
+    with pytest.raises(DrakeTwinError, match="centred_fraction"):
+        sample_translations(region, 10, rng, centred_fraction=1.5)

@@ -41,12 +41,16 @@ ReachFn = Callable[[np.ndarray], "tuple[bool, np.ndarray | None]"]
 class CandidateConfig:
     """``num_candidates`` release poses; ``canonical_fraction`` of them canonical
     (``yaw_steps`` yaws per face); ``clearance`` m between the object's lowest point
-    and the region's release height (the drop)."""
+    and the region's release height (the drop); ``centred_fraction`` of the translations
+    drawn about the region's centre (``centred_sigma`` x its half-extents, see
+    :func:`~drake_twin.planning.regions.sample_translations`)."""
 
     num_candidates: int = 128
     canonical_fraction: float = 0.5
     aligned_fraction: float = 0.25
     oriented_fraction: float = 0.75
+    centred_fraction: float = 0.5
+    centred_sigma: float = 0.3
     yaw_steps: int = 8
     clearance: float = 0.01
 
@@ -57,8 +61,11 @@ class CandidateConfig:
                 and self.canonical_fraction + self.aligned_fraction <= 1.0 + 1e-12):
             raise ValueError(f"canonical_fraction and aligned_fraction must be in [0, 1] with a sum <= 1, got "
                              f"{self.canonical_fraction} and {self.aligned_fraction}")
-        if not 0.0 <= self.oriented_fraction <= 1.0:
-            raise ValueError(f"oriented_fraction must be in [0, 1], got {self.oriented_fraction}")
+        if not 0.0 <= self.oriented_fraction <= 1.0 or not 0.0 <= self.centred_fraction <= 1.0:
+            raise ValueError(f"oriented_fraction and centred_fraction must be in [0, 1], got "
+                             f"{self.oriented_fraction}, {self.centred_fraction}")
+        if self.centred_sigma <= 0:
+            raise ValueError(f"centred_sigma must be > 0 (a fraction of the region's half-extents), got {self.centred_sigma}")
         if self.yaw_steps < 1 or self.clearance < 0:
             raise ValueError("yaw_steps must be >= 1 and clearance >= 0 metres")
 
@@ -152,7 +159,9 @@ def sample_place_candidates(region: InteractionRegion, points_O: np.ndarray, X_G
 def _place(region, points_O, X_GO, R, labels, config, rng) -> PlaceCandidates:
     """Translations from the region's prior for the rotations ``R (n, 3, 3)``."""
     n = len(R)
-    p_target = sample_translations(region, n, rng, object_half_height=0.0, clearance=config.clearance)
+    p_target = sample_translations(region, n, rng, object_half_height=0.0, clearance=config.clearance,
+                                   centred_fraction=config.centred_fraction, centred_sigma=config.centred_sigma)
+    p_target = p_target[rng.permutation(n)]  # centred and uniform translations across every rotation family
     X_GO_inv = invert(X_GO)
     X_WO = np.empty((n, 4, 4))
     X_WG = np.empty((n, 4, 4))

@@ -235,22 +235,21 @@ def interaction_region(relation: str, targets: Sequence[TargetGeometry | np.ndar
     return InteractionRegion(centre, np.r_[half, half_z], R, relation, planes, (-half_z, half_z))
 
 
-def sample_translations(region: InteractionRegion, n: int, rng: np.random.Generator, *,
-                        object_half_height: float = 0.0, clearance: float = 0.015) -> np.ndarray:
-    """``(n, 3)`` release positions ``p_WO`` of the dropped object's centre (metres):
-    uniform over the region's footprint, lowest point at a uniform height in
-    ``release_offset`` plus ``clearance``, the centre ``object_half_height`` above it."""
-    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 0:
-        raise DrakeTwinError(f"n must be a non-negative integer, got {n!r}")
-    if not isinstance(rng, np.random.Generator):
-        raise DrakeTwinError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
-    if object_half_height < 0 or clearance < 0:
-        raise DrakeTwinError(f"object_half_height ({object_half_height}) and clearance ({clearance}) must be >= 0 metres")
+def _footprint_samples(region: InteractionRegion, n: int, rng: np.random.Generator, sigma: float | None) -> np.ndarray:
+    """``(n, 2)`` region x-y points inside the box and the footprint: uniform (``sigma``
+    None) or normal about the centre with ``sigma`` x the half-extents."""
     ex, ey = region.extent[:2]
     kept: list[np.ndarray] = []
     count = 0
+    if n == 0:
+        return np.zeros((0, 2))
     for _ in range(100):
-        xy = rng.uniform(-1.0, 1.0, (max(2 * (n - count), 16), 2)) * [ex, ey]
+        m = max(2 * (n - count), 16)
+        if sigma is None:
+            xy = rng.uniform(-1.0, 1.0, (m, 2)) * [ex, ey]
+        else:
+            xy = rng.normal(0.0, sigma, (m, 2)) * [ex, ey]
+            xy = xy[np.all(np.abs(xy) <= [ex, ey], axis=1)]
         if region.footprint is not None:
             xy = xy[np.all(xy @ region.footprint[:, :2].T + region.footprint[:, 2] <= 0.0, axis=1)]
         kept.append(xy)
@@ -259,7 +258,31 @@ def sample_translations(region: InteractionRegion, n: int, rng: np.random.Genera
             break
     else:
         raise PlanningError(f"the {region.kind} region's footprint is empty or degenerate: no release position inside it")
-    xy = np.vstack(kept)[:n]
+    return np.vstack(kept)[:n]
+
+
+def sample_translations(region: InteractionRegion, n: int, rng: np.random.Generator, *,
+                        object_half_height: float = 0.0, clearance: float = 0.015,
+                        centred_fraction: float = 0.0, centred_sigma: float = 0.3) -> np.ndarray:
+    """``(n, 3)`` release positions ``p_WO`` of the dropped object's centre (metres):
+    uniform over the region's footprint, lowest point at a uniform height in
+    ``release_offset`` plus ``clearance``, the centre ``object_half_height`` above it.
+    A share ``centred_fraction`` (the first ones) is drawn instead from a normal about the
+    region's centre with ``centred_sigma`` times its half-extents as standard deviations
+    (kept inside the footprint): releases far from the support's or the gap's middle are
+    the marginal ones, so they deserve fewer samples."""
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 0:
+        raise DrakeTwinError(f"n must be a non-negative integer, got {n!r}")
+    if not isinstance(rng, np.random.Generator):
+        raise DrakeTwinError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
+    if object_half_height < 0 or clearance < 0:
+        raise DrakeTwinError(f"object_half_height ({object_half_height}) and clearance ({clearance}) must be >= 0 metres")
+    if not 0.0 <= centred_fraction <= 1.0 or centred_sigma <= 0:
+        raise DrakeTwinError(f"centred_fraction must be in [0, 1] and centred_sigma > 0, got {centred_fraction}, {centred_sigma}")
+    ex, ey = region.extent[:2]
+    n_centred = int(round(n * centred_fraction))
+    xy = np.vstack([_footprint_samples(region, n_centred, rng, centred_sigma),
+                    _footprint_samples(region, n - n_centred, rng, None)])
     lo, hi = region.release_offset
     s = rng.uniform(lo, hi, n) + clearance + object_half_height
     return region.centroid + np.column_stack([xy, s]) @ region.R_WRegion.T
