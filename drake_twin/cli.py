@@ -57,6 +57,12 @@ def _cmd_perceive(args) -> int:
 
     config = load_config(PerceptionConfig, args.config)
     episode, up_W, robot_mask_fn = load_perceive_input(args.episode)
+    if robot_mask_fn is None and episode.robot_state is not None and episode.robot_state.X_WG is not None:
+        # an Episode with a robot state: keep the robot's base and gripper out of the segments, as plan() does
+        from drake_twin.planning._phases import episode_robot_mask
+        from drake_twin.sim.robot import load_robot_config
+
+        robot_mask_fn = episode_robot_mask(episode, load_robot_config(args.robot))
     perception = perceive(episode, args.instruction, config, rng=np.random.default_rng(args.seed), up_W=up_W,
                           robot_mask_fn=robot_mask_fn)
     write_perception(perception, args.out, config)
@@ -218,6 +224,8 @@ def build_parser() -> argparse.ArgumentParser:
     perceive.add_argument("--out", type=pathlib.Path, required=True, help="output folder (written atomically)")
     perceive.add_argument("--config", type=pathlib.Path, default=None, help="PerceptionConfig YAML")
     perceive.add_argument("--seed", type=int, default=0)
+    perceive.add_argument("--robot", default="kinova_gen3_lite",
+                          help="robot model whose base and gripper are kept out of the segments (Episodes with a robot state)")
     perceive.set_defaults(func=_cmd_perceive)
 
     rev = sub.add_parser("review", help="show a run folder in Meshcat (cloud, twins, candidates, plan animation)")

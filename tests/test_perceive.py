@@ -138,3 +138,22 @@ def test_anygrasp_unavailable_names_what_is_missing(tmp_path):
     (tmp_path / "license").mkdir()
     with pytest.raises(AdapterUnavailableError, match="cannot import 'gsnet'"):
         AnyGraspSource(cfg)
+
+
+def test_perceive_cli_keeps_the_robot_out_of_the_segments(tmp_path):
+    # with the robot in view its black base is a 'box' on the table: 'the two boxes' of the
+    # bridge task was ambiguous between it and a support until the CLI masked the robot as plan() does
+    from drake_twin.world.session import start_session
+
+    session = start_session("cutlery_bridge", 0, path=tmp_path / "session")
+    session.observe(tmp_path / "episode")
+    assert load_episode(tmp_path / "episode").robot_state is not None
+    out = tmp_path / "perceive"
+    assert main(["perceive", str(tmp_path / "episode"), "--out", str(out)]) == 0
+    spec = json.loads((out / "taskspec.json").read_text())
+    assert spec["relation"] == "bridge" and len(spec["targets"]) == 2
+    # both supports grounded off the robot base (at the world origin; the supports stand 0.4-0.5 m out)
+    for name in ("target0_box", "target1_box"):
+        cloud = np.load(out / "clouds" / f"{name}.npy")
+        assert np.linalg.norm(cloud.mean(axis=0)[:2]) > 0.3
+    assert main(["perceive", str(tmp_path / "episode"), "--out", str(tmp_path / "o2"), "--robot", "nope"]) == 2

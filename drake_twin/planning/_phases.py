@@ -86,14 +86,7 @@ class _Phase:
     def robot_mask(self):
         """The robot's base column, wrist and fingers in the view (``p_W -> bool``), kept out of the
         segments; None without a robot state (nothing known of where the robot is)."""
-        state = self.episode.robot_state
-        if state is None or state.X_WG is None:
-            return None
-        from drake_twin.perception.held import robot_mask_fn
-        from drake_twin.twin.builder import TwinConfig, gripper_exclude_fn
-
-        fingers = gripper_exclude_fn(state.X_WG, state.gripper_width, TwinConfig(), pad=self.robot_config.pad)
-        return robot_mask_fn(self.robot_base(), state.X_WG, exclude_fn=fingers)
+        return episode_robot_mask(self.episode, self.robot_config)
 
     # -- twins ----------------------------------------------------------------------------
     def twins(self, obs: Observed, held: bool) -> dict[str, dict]:
@@ -184,33 +177,10 @@ class _Phase:
     # -- scene ----------------------------------------------------------------------------
     def robot_base(self) -> np.ndarray:
         """X_WB from the robot state (X_WG and q by forward kinematics); identity without one."""
-        state = self.episode.robot_state
-        if state is None or state.X_WG is None:
-            log.warning("no robot state with X_WG: robot base assumed at the world origin")
-            return np.eye(4)
-        from pydrake.multibody.plant import MultibodyPlant
-
-        from drake_twin.sim.robot import add_robot
-
-        plant = MultibodyPlant(0.0)
-        handles = add_robot(plant, self.robot_config)
-        plant.Finalize()
-        ctx = plant.CreateDefaultContext()
-        q = plant.GetPositions(ctx)
-        q[handles.arm_position_indices(plant)] = self.q_current()
-        plant.SetPositions(ctx, q)
-        X_BG = plant.CalcRelativeTransform(ctx, handles.base_frame, handles.tool_frame).GetAsMatrix4()
-        return np.asarray(state.X_WG) @ invert(X_BG)
+        return episode_robot_base(self.episode, self.robot_config)
 
     def q_current(self) -> np.ndarray:
-        state = self.episode.robot_state
-        cfg = self.robot_config
-        if state is None:
-            return cfg.home_arm_positions
-        missing = [j for j in cfg.arm_joints if j not in state.q]
-        if missing:
-            raise PlanningError(f"robot_state q lacks arm joints {missing}; robot '{cfg.name}' has {list(cfg.arm_joints)}")
-        return np.array([state.q[j] for j in cfg.arm_joints])
+        return episode_arm_positions(self.episode, self.robot_config)
 
     def scene(self, twins: dict, obs: Observed):
         from drake_twin.sim.scene import RobotSpec, SceneSpec, TableSpec, TwinSpec, build_scene
@@ -618,3 +588,50 @@ class PlacePhase(_Phase):
     def _width(self) -> float:
         state = self.episode.robot_state
         return float(state.gripper_width) if state and state.gripper_width is not None else self.robot_config.min_gripper_width
+
+
+def episode_arm_positions(episode, robot_config) -> np.ndarray:
+    """The arm's joint positions (rad) in ``episode``'s robot state (home without one)."""
+    state = episode.robot_state
+    cfg = robot_config
+    if state is None:
+        return cfg.home_arm_positions
+    missing = [j for j in cfg.arm_joints if j not in state.q]
+    if missing:
+        raise PlanningError(f"robot_state q lacks arm joints {missing}; robot '{cfg.name}' has {list(cfg.arm_joints)}")
+    return np.array([state.q[j] for j in cfg.arm_joints])
+
+
+def episode_robot_base(episode, robot_config) -> np.ndarray:
+    """X_WB of the robot in ``episode`` (X_WG and q by forward kinematics); identity without a robot state."""
+    state = episode.robot_state
+    if state is None or state.X_WG is None:
+        log.warning("no robot state with X_WG: robot base assumed at the world origin")
+        return np.eye(4)
+    from pydrake.multibody.plant import MultibodyPlant
+
+    from drake_twin.sim.robot import add_robot
+
+    plant = MultibodyPlant(0.0)
+    handles = add_robot(plant, robot_config)
+    plant.Finalize()
+    ctx = plant.CreateDefaultContext()
+    q = plant.GetPositions(ctx)
+    q[handles.arm_position_indices(plant)] = episode_arm_positions(episode, robot_config)
+    plant.SetPositions(ctx, q)
+    X_BG = plant.CalcRelativeTransform(ctx, handles.base_frame, handles.tool_frame).GetAsMatrix4()
+    return np.asarray(state.X_WG) @ invert(X_BG)
+
+
+def episode_robot_mask(episode, robot_config):
+    """``is_robot(p_W) -> bool`` for the segmenter: the robot's base column, wrist and
+    fingers in ``episode``'s view (:func:`drake_twin.perception.held.robot_mask_fn`);
+    None without a robot state with a tool pose."""
+    state = episode.robot_state
+    if state is None or state.X_WG is None:
+        return None
+    from drake_twin.perception.held import robot_mask_fn
+    from drake_twin.twin.builder import TwinConfig, gripper_exclude_fn
+
+    fingers = gripper_exclude_fn(state.X_WG, state.gripper_width, TwinConfig(), pad=robot_config.pad)
+    return robot_mask_fn(episode_robot_base(episode, robot_config), state.X_WG, exclude_fn=fingers)
