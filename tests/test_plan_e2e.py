@@ -90,19 +90,22 @@ def test_resume_reuses_rollouts_and_gives_the_same_plan(loop):
     np.testing.assert_array_equal(again.trajectory.positions, loop["place"].trajectory.positions)
 
 
-def test_trajectory_check_rejects_a_path_through_an_obstacle(loop):
+def _place_phase_checker(loop, scratch: str):
+    """The place phase of the loop's run (its twins) with a fresh planning scene and checker."""
+    from drake_twin.episode import load_episode
     from drake_twin.planning._phases import PlacePhase
     from drake_twin.planning.observe import Observed
     from drake_twin.planning.trajectory import SceneChecker
-    from drake_twin.episode import load_episode
-    from drake_twin.geometry import pose_from_dict
     from drake_twin.runtime.run_folder import RunFolder
 
-    run = loop["root"] / "run_place"
-    phase = PlacePhase(load_episode(loop["root"] / "ep1"), loop["config"], RunFolder(loop["root"] / "scratch"), "k")
-    twins = json.loads((run / "twins/twins.json").read_text())["data"]
+    phase = PlacePhase(load_episode(loop["root"] / "ep1"), loop["config"], RunFolder(loop["root"] / scratch), "k")
+    twins = json.loads((loop["root"] / "run_place/twins/twins.json").read_text())["data"]
     scene = phase.scene(twins, Observed(None, [], 0.0))
-    checker = SceneChecker(scene)
+    return phase, scene, SceneChecker(scene)
+
+
+def test_trajectory_check_rejects_a_path_through_an_obstacle(loop):
+    _, _, checker = _place_phase_checker(loop, "scratch")
     q = loop["place"].trajectory.positions
     free = Segment(q[:2], label="planned")
     assert checker.check_segment(free, 0.02) is None  # the planned carry is free
@@ -118,18 +121,9 @@ def test_trajectory_check_rejects_a_path_through_an_obstacle(loop):
 
 
 def test_transfer_goes_over_an_obstacle_through_a_via_point(loop):
-    from drake_twin.episode import load_episode
     from drake_twin.geometry import make_transform
-    from drake_twin.planning._phases import PlacePhase
-    from drake_twin.planning.observe import Observed
-    from drake_twin.planning.trajectory import SceneChecker
-    from drake_twin.runtime.run_folder import RunFolder
 
-    run = loop["root"] / "run_place"
-    phase = PlacePhase(load_episode(loop["root"] / "ep1"), loop["config"], RunFolder(loop["root"] / "scratch2"), "k")
-    twins = json.loads((run / "twins/twins.json").read_text())["data"]
-    scene = phase.scene(twins, Observed(None, [], 0.0))
-    checker = SceneChecker(scene)
+    phase, scene, checker = _place_phase_checker(loop, "scratch2")
     q = loop["place"].trajectory.positions
     q0, q_pre = q[0], q[1]
     # the free cube twin as an obstacle inside the wrist (6 cm behind the pads) at the middle
