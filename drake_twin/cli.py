@@ -59,7 +59,7 @@ def _cmd_perceive(args) -> int:
     episode, up_W, robot_mask_fn = load_perceive_input(args.episode)
     if robot_mask_fn is None and episode.robot_state is not None and episode.robot_state.X_WG is not None:
         # an Episode with a robot state: keep the robot's base and gripper out of the segments, as plan() does
-        from drake_twin.planning._phases import episode_robot_mask
+        from drake_twin.planning import episode_robot_mask
         from drake_twin.sim.robot import load_robot_config
 
         robot_mask_fn = episode_robot_mask(episode, load_robot_config(args.robot))

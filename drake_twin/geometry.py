@@ -25,6 +25,7 @@ __all__ = [
     "rotation_from_quaternion",
     "quaternion_from_rotation",
     "rotation_from_axis_angle",
+    "rotation_between",
     "rotation_angle",
     "pose_to_dict",
     "pose_from_dict",
@@ -121,6 +122,20 @@ def rotation_from_axis_angle(axis, angle: float) -> np.ndarray:
     a = a / np.linalg.norm(a)
     K = np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
     return np.eye(3) + np.sin(angle) * K + (1 - np.cos(angle)) * K @ K
+
+
+def rotation_between(u, v) -> np.ndarray:
+    """The smallest rotation taking direction ``u`` to direction ``v`` (a half turn
+    about a perpendicular axis, the y x u one when possible, when they are opposite)."""
+    u = np.asarray(u, dtype=float) / np.linalg.norm(u)
+    v = np.asarray(v, dtype=float) / np.linalg.norm(v)
+    axis = np.cross(u, v)
+    if np.linalg.norm(axis) < 1e-9:
+        if u @ v > 0:
+            return np.eye(3)
+        axis = np.cross(u, [0.0, 1.0, 0.0] if abs(u[1]) < 0.9 else [1.0, 0.0, 0.0])
+        return rotation_from_axis_angle(axis, np.pi)
+    return rotation_from_axis_angle(axis, float(np.arccos(np.clip(u @ v, -1.0, 1.0))))
 
 
 def rotation_angle(R_AB: np.ndarray) -> float:

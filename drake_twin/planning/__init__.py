@@ -50,6 +50,7 @@ from drake_twin.planning.planner import PlanConfig, decide_phase, plan
 from drake_twin.planning.prior import GraspPrior, load_grasp_prior, predict_X_GO, refine_held_pose
 from drake_twin.planning.taskmap import ORIENTATION_PREDICATES, RELATION_PREDICATES, success_condition
 from drake_twin.planning.trajectory import SceneChecker, Segment, TrajectoryConfig, solve_waypoints
+from drake_twin.planning._phases import episode_robot_mask
 
 __all__ += [
     "CandidateConfig", "PlaceCandidates", "check_reachability", "sample_place_candidates",
@@ -58,4 +59,5 @@ __all__ += [
     "GraspPrior", "load_grasp_prior", "predict_X_GO", "refine_held_pose",
     "ORIENTATION_PREDICATES", "RELATION_PREDICATES", "success_condition",
     "SceneChecker", "Segment", "TrajectoryConfig", "solve_waypoints",
+    "episode_robot_mask",
 ]

@@ -400,37 +400,37 @@ class PlacePhase(_Phase):
             results = roll_out(executor, c, seed=self.config.random_seed, perturbations=self.config.perturbations,
                                judge=judge, camera_at=camera_at,
                                progress=lambda done, total: self.progress("candidates", done, total))
-        rows = []
-        for i in range(len(c)):
-            row = {"index": i, "X_WO": pose_to_dict(c.X_WO[i]), "X_WG": pose_to_dict(c.X_WG[i]),
-                   "rotation": c.rotation[i], "reachable": bool(c.reachable[i]), "label": None}
-            if c.reachable[i]:
-                row["q_arm"] = c.q_arm[i].tolist()
-                res = results[i]
-                if not res.outcomes:  # a diverging contact solve (NaN poses): a failed candidate
-                    row.update(label=0.0, successes=[0.0], diverged=True)
-                    rows.append(row)
-                    continue
-                o = res.outcomes[0]
-                row.update(label=float(res.label), successes=[float(s) for s in res.successes],
-                           X_WO_final=pose_to_dict(o.X_WO[scene.manipulated]), settle_time=o.settle_time,
-                           started_in_penetration=o.started_in_penetration, fallen=list(o.fallen))
-                if o.image is not None:
-                    row["outcome_image"] = self.save_outcome(i, o.image)
-            rows.append(row)
-        self.timings["rollouts_s"] = time.perf_counter() - t
-        sim = [r for r in rows if r["label"] is not None]
-        log.info("candidates: %d sampled, %d reachable, %d successful rollouts (%d rollouts in %.1f s)",
-                 len(rows), len(sim), sum(r["label"] > 0 for r in sim),
-                 sum(len(r.outcomes) for r in results.values()), self.timings["rollouts_s"])
-        if sim:
-            t = time.perf_counter()
-            ranker = SuccessRanker(self.config.ranker).fit(_poses([r["X_WO"] for r in sim]), [r["label"] for r in sim])
-            probs = ranker.predict_proba(_poses([r["X_WO"] for r in sim]))
-            for r, p in zip(sim, probs):
-                r["probability"] = float(p)
-            self.timings["ranker_s"] = time.perf_counter() - t
-            self.robust_check(scene, c, rows, judge)
+            rows = []
+            for i in range(len(c)):
+                row = {"index": i, "X_WO": pose_to_dict(c.X_WO[i]), "X_WG": pose_to_dict(c.X_WG[i]),
+                       "rotation": c.rotation[i], "reachable": bool(c.reachable[i]), "label": None}
+                if c.reachable[i]:
+                    row["q_arm"] = c.q_arm[i].tolist()
+                    res = results[i]
+                    if not res.outcomes:  # a diverging contact solve (NaN poses): a failed candidate
+                        row.update(label=0.0, successes=[0.0], diverged=True)
+                        rows.append(row)
+                        continue
+                    o = res.outcomes[0]
+                    row.update(label=float(res.label), successes=[float(s) for s in res.successes],
+                               X_WO_final=pose_to_dict(o.X_WO[scene.manipulated]), settle_time=o.settle_time,
+                               started_in_penetration=o.started_in_penetration, fallen=list(o.fallen))
+                    if o.image is not None:
+                        row["outcome_image"] = self.save_outcome(i, o.image)
+                rows.append(row)
+            self.timings["rollouts_s"] = time.perf_counter() - t
+            sim = [r for r in rows if r["label"] is not None]
+            log.info("candidates: %d sampled, %d reachable, %d successful rollouts (%d rollouts in %.1f s)",
+                     len(rows), len(sim), sum(r["label"] > 0 for r in sim),
+                     sum(len(r.outcomes) for r in results.values()), self.timings["rollouts_s"])
+            if sim:
+                t = time.perf_counter()
+                ranker = SuccessRanker(self.config.ranker).fit(_poses([r["X_WO"] for r in sim]), [r["label"] for r in sim])
+                probs = ranker.predict_proba(_poses([r["X_WO"] for r in sim]))
+                for r, p in zip(sim, probs):
+                    r["probability"] = float(p)
+                self.timings["ranker_s"] = time.perf_counter() - t
+                self.robust_check(executor, c, rows, judge)  # on the open executor: a process pool starts once
         data = {"phase": "place", "candidates": rows, "timings": {k: round(v, 3) for k, v in self.timings.items()}}
         if hasattr(judge, "disagreements"):  # BothJudge: the rollouts the two judges saw differently
             data["disagreements"] = judge.disagreements
@@ -438,7 +438,7 @@ class PlacePhase(_Phase):
         self.folder.store("candidates.json", key, data)
         return data
 
-    def robust_check(self, scene, c, rows: list[dict], judge) -> None:
+    def robust_check(self, executor, c, rows: list[dict], judge) -> None:
         """The ``robust_top`` most probable simulated successes rolled out again under
         ``robust_perturbations`` (pose, friction and mass noise): each row gets
         ``robust`` (the mean success) and ``robust_successes``; the plan prefers the most
@@ -447,7 +447,7 @@ class PlacePhase(_Phase):
         asked K times more)."""
         import dataclasses
 
-        from drake_twin.planning._simulate import make_rollout_executor, roll_out
+        from drake_twin.planning._simulate import roll_out
         from drake_twin.planning.judges import GeometricJudge
 
         n = self.config.robust_top
@@ -457,9 +457,8 @@ class PlacePhase(_Phase):
             return
         t = time.perf_counter()
         sub = dataclasses.replace(c, reachable=np.isin(np.arange(len(c)), [r["index"] for r in good]))
-        with make_rollout_executor(scene, self.config.executor) as executor:
-            results = roll_out(executor, sub, seed=self.config.random_seed + 1, perturbations=self.config.robust_perturbations,
-                               judge=judge, camera_at=None)
+        results = roll_out(executor, sub, seed=self.config.random_seed + 1, perturbations=self.config.robust_perturbations,
+                           judge=judge, camera_at=None)
         for r in good:
             res = results[r["index"]]
             successes = [float(x) for x in (res.successes or [0.0])]

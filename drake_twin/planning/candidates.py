@@ -106,16 +106,10 @@ def oriented_rotations(up_axis_O, R_WRegion: np.ndarray, n: int, rng: np.random.
     """``(n, 3, 3)`` rotations with the object-frame axis ``up_axis_O`` along world +z:
     the even-indexed ones at the region's yaws (0, 90, 180, 270 degrees from its x axis,
     cycled), the odd-indexed ones at uniform random yaws."""
-    from drake_twin.geometry import rotation_from_axis_angle
+    from drake_twin.geometry import rotation_between, rotation_from_axis_angle
 
-    a = np.asarray(up_axis_O, dtype=float)
-    a = a / np.linalg.norm(a)
     z = np.array([0.0, 0.0, 1.0])
-    axis = np.cross(a, z)
-    if np.linalg.norm(axis) < 1e-9:
-        R_up = np.eye(3) if a[2] > 0 else rotation_from_axis_angle([1.0, 0.0, 0.0], np.pi)
-    else:
-        R_up = rotation_from_axis_angle(axis / np.linalg.norm(axis), float(np.arccos(np.clip(a @ z, -1.0, 1.0))))
+    R_up = rotation_between(up_axis_O, z)
     x = np.asarray(R_WRegion, dtype=float)[:, 0]
     yaw_region = float(np.arctan2(x[1], x[0]))
     yaws = np.where(np.arange(n) % 2 == 0, yaw_region + (np.arange(n) // 2 % 4) * np.pi / 2,

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from drake_twin.errors import PlanningError
-from drake_twin.geometry import invert, pose_from_dict
+from drake_twin.geometry import invert, pose_from_dict, rotation_angle
 from drake_twin.plan import Plan, load_plan
 
 __all__ = ["GraspPrior", "load_grasp_prior", "predict_X_GO", "refine_held_pose", "PRIOR_SOURCE"]
@@ -72,10 +72,6 @@ def predict_X_GO(X_WG_grasp: np.ndarray, X_WO_twin: np.ndarray) -> np.ndarray:
     return invert(np.asarray(X_WG_grasp, float)) @ np.asarray(X_WO_twin, float)
 
 
-def _angle_deg(R: np.ndarray) -> float:
-    return float(np.degrees(np.arccos(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0))))
-
-
 def refine_held_pose(p_O: np.ndarray, p_W_seen: np.ndarray, X_WO_pred: np.ndarray, *, voxel: float = 0.004,
                      max_move: float = 0.02, max_turn_deg: float = 20.0, min_fitness: float = 0.3,
                      rng: np.random.Generator) -> tuple[np.ndarray, dict]:
@@ -97,7 +93,7 @@ def refine_held_pose(p_O: np.ndarray, p_W_seen: np.ndarray, X_WO_pred: np.ndarra
     delta = invert(reg.T_W)  # the seen cloud moved by T_W onto the model = the model moved by inv(T_W)
     X_WO = delta @ X_WO_pred
     moved = float(np.linalg.norm(X_WO[:3, 3] - X_WO_pred[:3, 3]))
-    turned = _angle_deg(delta[:3, :3])
+    turned = float(np.degrees(rotation_angle(delta[:3, :3])))
     info.update(moved_m=round(moved, 5), turned_deg=round(turned, 3), fitness=round(reg.fitness, 3))
     if reg.fitness < min_fitness:
         info["why"] = f"ICP fitness {reg.fitness:.2f} < {min_fitness}"

@@ -279,7 +279,6 @@ def sample_translations(region: InteractionRegion, n: int, rng: np.random.Genera
         raise DrakeTwinError(f"object_half_height ({object_half_height}) and clearance ({clearance}) must be >= 0 metres")
     if not 0.0 <= centred_fraction <= 1.0 or centred_sigma <= 0:
         raise DrakeTwinError(f"centred_fraction must be in [0, 1] and centred_sigma > 0, got {centred_fraction}, {centred_sigma}")
-    ex, ey = region.extent[:2]
     n_centred = int(round(n * centred_fraction))
     xy = np.vstack([_footprint_samples(region, n_centred, rng, centred_sigma),
                     _footprint_samples(region, n - n_centred, rng, None)])

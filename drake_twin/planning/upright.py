@@ -15,7 +15,7 @@ import logging
 
 import numpy as np
 
-from drake_twin.geometry import invert, make_transform
+from drake_twin.geometry import invert, make_transform, rotation_between
 
 __all__ = ["opening_up", "turn_upright"]
 
@@ -26,24 +26,6 @@ def opening_up(X_WO: np.ndarray, opening_axis_O) -> float:
     """World z component of the twin's unit opening axis (1: straight up)."""
     a = np.asarray(opening_axis_O, dtype=float)
     return float((np.asarray(X_WO, dtype=float)[:3, :3] @ (a / np.linalg.norm(a)))[2])
-
-
-def _rotation_between(u: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Smallest rotation taking unit ``u`` to unit ``v`` (a half turn about a
-    horizontal axis when they are opposite)."""
-    u, v = u / np.linalg.norm(u), v / np.linalg.norm(v)
-    axis = np.cross(u, v)
-    s, c = np.linalg.norm(axis), float(np.dot(u, v))
-    if s < 1e-9:
-        if c > 0:
-            return np.eye(3)
-        axis = np.cross(u, [1.0, 0.0, 0.0] if abs(u[0]) < 0.9 else [0.0, 1.0, 0.0])
-        s, c = 0.0, -1.0
-        axis /= np.linalg.norm(axis)
-    else:
-        axis /= s
-    K = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
-    return np.eye(3) + s * K + (1 - c) * K @ K
 
 
 def turn_upright(points_O: np.ndarray, X_WO: np.ndarray, opening_axis_O, p_W_seen: np.ndarray,
@@ -62,7 +44,7 @@ def turn_upright(points_O: np.ndarray, X_WO: np.ndarray, opening_axis_O, p_W_see
     p_W = v @ X_WO[:3, :3].T + X_WO[:3, 3]
     centre = 0.5 * (p_W.min(axis=0) + p_W.max(axis=0))
     a = np.asarray(opening_axis_O, dtype=float)
-    R_turn = _rotation_between(X_WO[:3, :3] @ a, np.array([0.0, 0.0, 1.0]))
+    R_turn = rotation_between(X_WO[:3, :3] @ a, [0.0, 0.0, 1.0])
     X_turn = make_transform(None, centre) @ make_transform(R_turn, None) @ make_transform(None, -centre) @ X_WO
     lowest = float((v @ X_turn[:3, :3].T + X_turn[:3, 3])[:, 2].min())
     X_turn[2, 3] += support_height - lowest
