@@ -335,7 +335,8 @@ def test_view_score_penalises_free_space_not_occlusion(meshes):
     occluded = dataclasses.replace(crop, mask=crop.mask & ~hidden,
                                    depth=np.where(hidden & crop.mask, crop.depth - 0.05, crop.depth))
     assert abs(view_score(render(X_WO), occluded, config) - right) < 0.05
-    assert score_depth(render(X_WO), occluded, config) < right - 0.3  # the coarse stage's blind score: measured 0.45
+    # the coarse stage's score made visibility-blind (coarse_occlusion off; its default is aware now): measured 0.45
+    assert score_depth(render(X_WO), occluded, AlignConfig(coarse_occlusion=False)) < right - 0.3
 
 
 def test_color_rejects_the_quarter_turned_brick():

@@ -12,8 +12,14 @@ rendered visible surface lands on the observed one: render, move the rendered
 visible centroid onto the observed centroid and rescale so the silhouette areas
 agree (``coarse_corrections`` times), then score
 ``w_s IoU - w_d mean(min(|d_r - d_o|, tau)) / tau`` on pixels not excluded as robot
-or outside the Episode image. Colour (textured meshes) and DINOv2 features re-rank
-the ``appearance_top_k`` best.
+or outside the Episode image. With ``coarse_occlusion`` (default) rendered pixels that lie
+behind a nearer observed surface that is not the object (an arm link the exclusion boxes
+do not cover, another object) are occluded, not wrong: they leave the IoU's union and the
+silhouette-area correction (:func:`occluded_pixels`; the pre-filter does the same). On the
+held mug of Table I this took the coarse stage's best hypothesis within 0.15 of the
+diameter (MSSD) from 1 to 3 of 9 draws at the same render count. Colour (textured meshes)
+and DINOv2 features re-rank the ``appearance_top_k`` best. ``spin_hypotheses`` (off by
+default, :func:`_spin_search`) also turns the best hypotheses about their box axes.
 """
 
 from __future__ import annotations
@@ -28,7 +34,7 @@ from drake_twin.twin.align.types import AlignConfig, ExcludeFn, Observation
 from drake_twin.twin.render import MeshRenderer
 
 __all__ = ["CropView", "make_crop", "CoarseResult", "coarse_search", "score_depth", "crop_points",
-           "COARSE_RENDER_FACES"]
+           "occluded_pixels", "COARSE_RENDER_FACES"]
 
 # Most triangles the hypotheses are rendered with (MeshRenderer.simplified): a cap for big
 # generated meshes (a 160x120 render costs ~1 ms + ~0.25 ms per 1000 faces on llvmpipe; a
@@ -95,10 +101,19 @@ def make_crop(obs: Observation, p_WP: np.ndarray, size: tuple[int, int], margin:
     return CropView(K_V, X_WV, mask & ~robot, depth_V, robot | ~inside, color, rays_V)
 
 
+def occluded_pixels(depth_r: np.ndarray, crop: CropView, config: AlignConfig) -> np.ndarray:
+    """Rendered pixels ``(h, w)`` bool behind a nearer observed surface that is not the
+    object (an arm link, another object): hidden there, neither seen nor contradicted."""
+    with np.errstate(invalid="ignore"):
+        return np.isfinite(depth_r) & ~crop.mask & (crop.depth < depth_r - config.depth_truncation)
+
+
 def score_depth(depth_r: np.ndarray, crop: CropView, config: AlignConfig) -> float:
     """Offline comparison of a rendered depth with the observed crop (higher is better)."""
     valid = ~crop.ignore
     rendered = np.isfinite(depth_r) & valid
+    if config.coarse_occlusion:
+        rendered &= ~occluded_pixels(depth_r, crop, config)
     observed = crop.mask & valid
     union = np.count_nonzero(rendered | observed)
     if union == 0:
@@ -148,6 +163,8 @@ def _evaluate(renderer: MeshRenderer, crop: CropView, R_VO: np.ndarray, p_VO: np
         depth = _render(renderer, crop, X_VO, s, radius_O)
         renders += 1
         select = np.isfinite(depth) & ~crop.ignore
+        if config.coarse_occlusion:
+            select &= ~occluded_pixels(depth, crop, config)
         A_r = np.count_nonzero(select)
         if A_r < 10:
             return -np.inf, X_VO, s, renders
@@ -211,6 +228,8 @@ def coarse_search(renderer: MeshRenderer, rotations: np.ndarray, crop: CropView,
         renders += n
         scores[i], poses[i], scales[i] = best
         optima.append(best[1][:3, :3])
+    if config.spin_hypotheses > 1:
+        renders += _spin_search(evaluate, poses, scales, scores, center_O, step, config, optima, reference=reference)
     scores = np.asarray(scores)
     order = np.argsort(-scores)
     if features is not None or (full.textured and config.color_weight > 0):
@@ -227,6 +246,49 @@ def coarse_search(renderer: MeshRenderer, rotations: np.ndarray, crop: CropView,
     candidates = [(crop.X_WV @ poses[i], float(scales[i]), float(scores[i])) for i in distinct]
     return CoarseResult(crop.X_WV @ poses[best_i], float(scales[best_i]), float(scores[best_i]), grid_scores, renders,
                         candidates)
+
+
+def _spin_search(evaluate, poses: list, scales: list, scores: list, center_O: np.ndarray, step: float,
+                 config: AlignConfig, optima: list, *, reference: bool = False) -> int:
+    """Spin hypotheses (appended to ``poses`` / ``scales`` / ``scores`` in place): the
+    ``spin_top_k`` best distinct hypotheses so far turned by ``2 pi k / spin_hypotheses``
+    about each axis of O's bounding box (through its centre), each rendered with the usual
+    corrections; then a local search from the best few of them. A mug whose handle is
+    hidden (behind its body, the fingers) shows a near-axisymmetric body: the grid then
+    ranks a wrong turn about the body's axis best, and the right one, 20-30 degrees from
+    any grid rotation, is never rendered; turning the best body pose about that axis
+    reaches it. Returns the renders spent."""
+    order = np.argsort(-np.asarray(scores))
+    bases: list[int] = []
+    for i in order:
+        if not np.isfinite(scores[i]):
+            break
+        if all(_angle(poses[i][:3, :3], poses[j][:3, :3]) > config.hypothesis_separation for j in bases):
+            bases.append(int(i))
+        if len(bases) == config.spin_top_k:
+            break
+    renders, first = 0, len(poses)
+    for i in bases:
+        X_VO, s = poses[i], scales[i]
+        c_V = X_VO[:3, :3] @ (s * center_O) + X_VO[:3, 3]
+        for axis in np.eye(3):
+            for k in range(1, config.spin_hypotheses):
+                R_VO = X_VO[:3, :3] @ rotation_from_axis_angle(axis, 2.0 * np.pi * k / config.spin_hypotheses)
+                score, X, s_k, n = evaluate(R_VO, c_V - R_VO @ (s * center_O), s, config.coarse_corrections)
+                renders += n
+                poses.append(X)
+                scales.append(s_k)
+                scores.append(score)
+    new = first + np.argsort(-np.asarray(scores[first:]))[: config.spin_local_top_k]
+    for i in new:
+        if not np.isfinite(scores[i]):
+            continue
+        best, n = _local_search(evaluate, (scores[i], poses[i], scales[i]), center_O, step, config.local_iterations,
+                                [] if reference else optima, reference=reference)
+        renders += n
+        scores[i], poses[i], scales[i] = best
+        optima.append(best[1][:3, :3])
+    return renders
 
 
 _AXES = np.vstack([np.eye(3), -np.eye(3)])  # +x, +y, +z, -x, -y, -z: axis a's reverse is (a + 3) % 6

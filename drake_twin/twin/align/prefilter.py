@@ -57,6 +57,7 @@ def splat_scores(samples: tuple[np.ndarray, np.ndarray], rotations: np.ndarray, 
     valid_f, observed_f = valid.ravel(), observed.ravel()
     depth_f = np.nan_to_num(depth_o.ravel()).astype(np.float32)
     has_depth_f = observed_f & np.isfinite(depth_o.ravel())
+    seen_f = np.where(np.isfinite(depth_o.ravel()), depth_o.ravel(), np.inf).astype(np.float32)  # inf: saw nothing
     A_o = max(np.count_nonzero(observed), 1)
     tau = np.float32(config.depth_truncation)
     sp = np.ascontiguousarray((scale0 * np.asarray(p_O, dtype=float)).T, dtype=np.float32)  # (3, n)
@@ -88,6 +89,8 @@ def splat_scores(samples: tuple[np.ndarray, np.ndarray], rotations: np.ndarray, 
         np.minimum.at(zbuf, index, P[:, 2, :][keep])
         zbuf = zbuf.reshape(r, h * w)
         rendered = np.isfinite(zbuf) & valid_f
+        if config.coarse_occlusion:  # behind a nearer surface that is not the object: not compared
+            rendered &= ~(~observed_f & (seen_f < zbuf - tau))
         both = rendered & observed_f
         union = np.count_nonzero(rendered | observed_f, axis=1)
         iou = np.count_nonzero(both, axis=1) / np.maximum(union, 1)
@@ -147,6 +150,9 @@ def _splat(P: np.ndarray, N: np.ndarray, K, w: int, h: int) -> np.ndarray:
 def _score(zbuf: np.ndarray, observed: np.ndarray, valid: np.ndarray, depth_o: np.ndarray,
            config: AlignConfig) -> np.ndarray:
     rendered = np.isfinite(zbuf) & valid
+    if config.coarse_occlusion:
+        with np.errstate(invalid="ignore"):
+            rendered &= ~(~observed & (depth_o < zbuf - config.depth_truncation))
     both = rendered & observed
     union = np.count_nonzero(rendered | observed, axis=(1, 2))
     iou = np.count_nonzero(both, axis=(1, 2)) / np.maximum(union, 1)

@@ -68,6 +68,10 @@ class AlignConfig:
     free_space_weight: float = 0.5             # selection: - w_v (rendered pixels in front of an observed surface)
     selection_color_weight: float = 1.0        # selection: + w (colour correlation, select.py), textured meshes only
     direct_points: int = 5000                  # surface samples of the whole mesh in the direct baseline
+    coarse_occlusion: bool = True              # coarse + pre-filter: rendered pixels behind a nearer non-object surface are not compared
+    spin_hypotheses: int = 0                   # coarse: best hypotheses also turned 360/n deg steps about each box axis; 0 = off
+    spin_top_k: int = 2                        # ... that many best distinct hypotheses are turned
+    spin_local_top_k: int = 2                  # ... local search from that many best turned copies
 
     def __post_init__(self):
         if self.num_rotations < 1:
@@ -91,6 +95,9 @@ class AlignConfig:
                              f"{self.free_space_weight}, {self.selection_color_weight}")
         if self.refine_hypotheses < 1 or self.hypothesis_separation < 0 or self.refine_keep < 1:
             raise ValueError("refine_hypotheses must be >= 1, refine_keep >= 1 and hypothesis_separation >= 0 rad")
+        if self.spin_hypotheses == 1 or self.spin_hypotheses < 0 or self.spin_top_k < 1 or self.spin_local_top_k < 0:
+            raise ValueError(f"spin_hypotheses must be 0 (off) or >= 2 turns, spin_top_k >= 1 and spin_local_top_k >= 0, "
+                             f"got {self.spin_hypotheses}, {self.spin_top_k}, {self.spin_local_top_k}")
         if self.refine_rounds < 1 or self.ransac_iterations < 1 or self.icp_iterations < 1:
             raise ValueError("refine_rounds, ransac_iterations and icp_iterations must be >= 1")
 
