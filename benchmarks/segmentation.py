@@ -1,7 +1,7 @@
 """Offline segmenter on the real M2T2 scenes: per-object mask IoU against seg.png.
 
     .venv/bin/python benchmarks/segmentation.py [--config seg.yaml] [--out benchmarks/results/segmentation.md]
-        [--overlays /tmp/seg_overlays]
+        [--overlays /tmp/seg_overlays] [--scenes 00 03] [--world 0 4 7]
 
 One SegmenterConfig for every scene (defaults unless --config). The only per-scene
 input is what the capture itself records: its workspace bounds (meta scene_bounds)
@@ -11,6 +11,10 @@ parts are one object, held objects are not table objects. Each ground-truth obje
 is matched one-to-one to a predicted segment (Hungarian on IoU; unmatched = 0).
 Also runs graspnet_baseline_example (no ground truth; camera pose unknown) and
 writes mask overlays for a look.
+
+``--world SEEDS`` instead scores the simulated world: every built-in scenario (robot
+removed, as the segmenter sees the table alone) rendered at each seed, against the
+renderer's labels (objects of more than 50 px, the table left out).
 """
 
 from __future__ import annotations
@@ -43,9 +47,9 @@ def overlay(color: np.ndarray, masks: list[np.ndarray], labels: list[str], path:
     cv2.imwrite(str(path), out)
 
 
-def run(config: SegmenterConfig, overlays: pathlib.Path | None) -> tuple[str, float]:
+def run(config: SegmenterConfig, overlays: pathlib.Path | None, scenes: tuple[str, ...] = M2T2_SCENES) -> tuple[str, float]:
     rows, all_ious = [], []
-    for scene in M2T2_SCENES:
+    for scene in scenes:
         capture = load_m2t2_scene(scene)
         cfg = dataclasses.replace(config, workspace_W=tuple(float(v) for v in capture.workspace_W))
         start = time.perf_counter()
@@ -65,7 +69,7 @@ def run(config: SegmenterConfig, overlays: pathlib.Path | None) -> tuple[str, fl
     mean = float(np.mean(all_ious))
     table = "\n".join(["| scene | object | IoU |", "|---|---|---|", *rows,
                        f"| all | **mean over {len(all_ious)} table objects** | **{mean:.3f}** |"])
-    if overlays:
+    if overlays and scenes == M2T2_SCENES:
         capture = load_graspnet_example()
         result = segment_scene(capture.episode.view, config, rng=np.random.default_rng(0), up_W=None)
         labels = [f"{s.id}:{s.descriptors.colour} {s.descriptors.shape}" for s in result.segments]
@@ -73,18 +77,62 @@ def run(config: SegmenterConfig, overlays: pathlib.Path | None) -> tuple[str, fl
     return table, mean
 
 
+def run_world(config: SegmenterConfig, seeds: list[int]) -> str:
+    """Per-object IoU on the world scenarios at ``seeds``: one line per scenario and seed."""
+    import tempfile
+
+    import cv2
+    import yaml
+
+    from drake_twin.episode import load_episode
+    from drake_twin.world.scenario import list_scenarios, load_scenario
+    from drake_twin.world.session import start_session
+
+    lines = []
+    for seed in seeds:
+        ious_all: list[float] = []
+        for name in list_scenarios():
+            scenario = dataclasses.replace(load_scenario(name), robot=None)
+            with tempfile.TemporaryDirectory() as tmp:
+                folder = pathlib.Path(tmp)
+                start_session(scenario, seed, path=folder / "ws").observe(folder / "ep")
+                episode = load_episode(folder / "ep")
+                labels = cv2.imread(str(folder / "ws/gt/ep/base/labels.png"), cv2.IMREAD_UNCHANGED)
+                names = yaml.safe_load((folder / "ws/gt/ep/base/labels.yaml").read_text())["labels"]
+            gt = {names[int(i)]: labels == i for i in np.unique(labels)
+                  if names.get(int(i)) not in (None, "table") and (labels == i).sum() > 50}
+            result = segment_scene(episode.view, config, rng=np.random.default_rng(0))
+            ious = match_masks_iou(gt, [s.mask for s in result.segments])
+            ious_all += list(ious.values())
+            lines.append(f"| {seed} | {name} | {len(gt)} | {len(result.segments)} | {np.mean(list(ious.values())):.3f} "
+                         f"| {min(ious.values()):.3f} |")
+        lines.append(f"| {seed} | **mean over {len(ious_all)} objects** | | | **{np.mean(ious_all):.4f}** "
+                     f"| {min(ious_all):.3f} |")
+    return "\n".join(["| seed | scenario | objects | segments | mean IoU | lowest IoU |", "|---|---|---|---|---|---|", *lines])
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--config", help="SegmenterConfig YAML (default: the defaults)")
     parser.add_argument("--out", type=pathlib.Path, help="write the Markdown table here")
     parser.add_argument("--overlays", type=pathlib.Path, help="folder for PNG mask overlays")
+    parser.add_argument("--scenes", nargs="+", default=list(M2T2_SCENES), choices=M2T2_SCENES,
+                        help="M2T2 scenes to score (default: all)")
+    parser.add_argument("--world", nargs="+", type=int, metavar="SEED",
+                        help="score the simulated world scenarios at these seeds instead")
     args = parser.parse_args(argv)
+    if args.world:
+        table = run_world(load_config(SegmenterConfig, args.config), args.world)
+        sys.stdout.write(table + "\n")
+        if args.out:
+            args.out.write_text(table + "\n")
+        return 0
     if not (data_dir() / "m2t2_real_world").is_dir():
         sys.stderr.write(f"no M2T2 data under {data_dir()} (set DRAKE_TWIN_DATA)\n")
         return 2
     if args.overlays:
         args.overlays.mkdir(parents=True, exist_ok=True)
-    table, _ = run(load_config(SegmenterConfig, args.config), args.overlays)
+    table, _ = run(load_config(SegmenterConfig, args.config), args.overlays, tuple(args.scenes))
     sys.stdout.write(table + "\n")
     if args.out:
         args.out.write_text(table + "\n")

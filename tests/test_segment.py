@@ -544,5 +544,9 @@ def test_real_m2t2_scene_03_touching_objects_are_cut():
     # Measured 0.934 / 0.962 / 0.978 (the bowl's inside, without depth, is a hole the
     # mask encloses and fill_holes fills; 0.803 before); 0.1 margin for OpenCV / BLAS differences
     assert ious["obj_1"] > 0.83 and ious["obj_2"] > 0.86 and ious["obj_3"] > 0.87, ious
-    # measured 0.756 over 5 objects (the spray bottle top behind the granola box stays 0)
-    assert np.mean(list(ious.values())) > 0.70, ious
+    # the spray bottle behind the granola box shows only its top, in the box's cluster;
+    # GrabCut takes it out of the box's mask and behind.parts_behind makes it an object:
+    # measured 0.766 (0 before; the box 0.908 -> 0.917), 0.1 margin for OpenCV / BLAS differences
+    assert ious["obj_6"] > 0.66 and ious["obj_4"] > 0.85, ious
+    # measured 0.911 over 5 objects (0.756 before the step); 0.05 margin
+    assert np.mean(list(ious.values())) > 0.86, ious

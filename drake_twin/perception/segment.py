@@ -18,7 +18,10 @@ Steps of :func:`segment_scene`:
    and are dropped). Each becomes a :class:`Segment`: its points' pixels form the
    mask, closed morphologically with a ``closing_px`` kernel, then (``grabcut_iterations``
    > 0) snapped to colour edges by GrabCut, kept only where it overlaps the depth
-   mask by an IoU of ``grabcut_min_agreement`` or more. Before that (``align_max_shift_px`` > 0)
+   mask by an IoU of ``grabcut_min_agreement`` or more; what GrabCut takes out becomes an
+   object of its own where its points stand ``behind_gap`` behind the rest with their
+   foot hidden (:func:`.behind.parts_behind`: a bottle's top above the box in front of
+   it, in the box's cluster). Before that (``align_max_shift_px`` > 0)
    all masks move by the capture's depth-to-colour warp (a shift, and with
    ``align_max_scale`` > 0 a scale per axis), estimated from the colour edges
    (:func:`.refine.estimate_image_warp`): the M2T2 captures are misregistered by
@@ -53,6 +56,7 @@ from typing import Callable
 import numpy as np
 
 from drake_twin.episode import CameraView
+from drake_twin.perception.behind import parts_behind
 from drake_twin.perception.cloud import Cloud, PerceptionError, pixels_to_mask, voxel_downsample, world_cloud
 from drake_twin.perception.descriptors import ObjectDescriptors, describe_object, table_frame
 from drake_twin.perception.refine import (ImageWarp, absorb_into_flat, estimate_image_warp, fill_enclosed, flat_dark_masks,
@@ -108,6 +112,9 @@ class SegmenterConfig:
     grabcut_iterations: int = 3  # > 0: snap each mask to colour edges (depth and colour may be misregistered)
     grabcut_margin_px: int = 15
     grabcut_min_agreement: float = 0.8  # > 0: keep the depth mask where GrabCut's IoU with it is below this
+    behind_gap: float = 0.01  # > 0: a part GrabCut drops that stands this far behind the rest, foot hidden, is an object
+    behind_min_rise: float = 0.03  # ... and rises this much (metres): flat parts are lids and wings
+    behind_min_px: int = 200  # ... and covers this many pixels after a 7 px opening
     fill_holes: bool = True  # fill the holes a mask encloses, except other segments' pixels (a bowl's inside without depth)
     describe: bool = True
 
@@ -137,6 +144,9 @@ class SegmenterConfig:
         if not (0 <= self.align_max_scale < 0.5 and self.align_scale_step > 0):
             raise ValueError(f"need 0 <= align_max_scale < 0.5 (0: shift only) and align_scale_step > 0, got "
                              f"{self.align_max_scale}, {self.align_scale_step}")
+        if self.behind_gap < 0 or self.behind_min_rise < 0 or self.behind_min_px < 1:
+            raise ValueError(f"need behind_gap >= 0 (0: off), behind_min_rise >= 0, behind_min_px >= 1; got "
+                             f"{self.behind_gap}, {self.behind_min_rise}, {self.behind_min_px}")
         if self.flat_grow_px < 0:
             raise ValueError(f"flat_grow_px must be >= 0 (0: off), got {self.flat_grow_px}")
         if self.plane_iterations < 1 or self.plane_sample_points < 3 or self.min_cluster_voxels < 1 or self.closing_px < 0:
@@ -367,17 +377,39 @@ def segment_scene(view: CameraView, config: SegmenterConfig | None = None, *, rn
                 claimed[m] = i + 1
             for i, segment in enumerate(segments):
                 segment.id = i
+    behind: list[tuple[int, Cloud, np.ndarray]] = []  # (segment it was found in, points, mask) of objects behind it
     for i, (segment, m) in enumerate(zip(segments, raw)):
         if config.closing_px > 1:
             m = cv2.morphologyEx(m.astype(np.uint8), cv2.MORPH_CLOSE, close).astype(bool)
             m &= (claimed == 0) | (claimed == i + 1)
         if config.grabcut_iterations > 0:
+            depth_mask = m
             m = grabcut_refine(view.color, m, config.grabcut_iterations, config.grabcut_margin_px,
                                min_agreement=config.grabcut_min_agreement)
             m &= (claimed == 0) | (claimed == i + 1)
+            if config.behind_gap > 0 and config.support_gap is not None:
+                pieces = parts_behind(segment.cloud, depth_mask, m, warp.apply_pixels(segment.cloud.pixels, shape),
+                                      table.height(segment.cloud.p_W), view, table.normal_W, config)
+                for piece in pieces:
+                    mask_behind = cv2.morphologyEx(warp.apply_mask(pixels_to_mask(segment.cloud.pixels[piece], shape)).astype(
+                        np.uint8), cv2.MORPH_CLOSE, close) > 0
+                    behind.append((i, segment.cloud.select(piece), mask_behind))
+                    m = m & ~mask_behind
+                if pieces:
+                    segment.cloud = segment.cloud.select(~np.any(pieces, axis=0))
         segment.mask = m
         if config.describe:
             segment.descriptors = describe_object(segment.cloud, table.normal_W, table.offset, view.color, m)
+    taken = np.zeros(shape, dtype=bool)
+    for segment in segments:
+        taken |= segment.mask
+    for i, piece, m in behind:  # its own points' pixels, closed, where no other segment is
+        m &= ~taken & ((claimed == 0) | (claimed == i + 1))
+        segment = Segment(id=len(segments), mask=m, cloud=piece)
+        if config.describe:
+            segment.descriptors = describe_object(piece, table.normal_W, table.offset, view.color, m)
+        segments.append(segment)
+        taken |= m
     if config.fill_holes:  # descriptors keep the unfilled masks: their colour is the seen object's
         filled = fill_enclosed([s.mask for s in segments] + flat_masks)
         for segment, m in zip(segments, filled):
