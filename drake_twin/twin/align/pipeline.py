@@ -20,11 +20,13 @@ import numpy as np
 import trimesh
 
 from drake_twin.geometry import invert, make_transform, transform_points
-from drake_twin.twin.align.coarse import CropView, coarse_search, crop_points, make_crop, score_depth
+from drake_twin.twin.align.coarse import (CropView, coarse_search, crop_points, make_crop, occluded_pixels,
+                                         score_depth)
 from drake_twin.twin.align.prefilter import surface_samples
 from drake_twin.twin.align.refine import auto_voxel, bbox_scale_ratio, evaluate, register, sorted_extents
 from drake_twin.twin.align.rotations import super_fibonacci_rotations
-from drake_twin.twin.align.select import box_turn_seeds, color_agreement, view_score
+from drake_twin.twin.align.select import (TextureSampler, box_turn_seeds, color_agreement, texture_agreement,
+                                          view_score)
 from drake_twin.twin.align.types import (AlignConfig, AlignmentError, AlignmentResult, Observation, as_exclude_fn,
                                          check_mesh)
 from drake_twin.twin.render import MeshRenderer
@@ -58,22 +60,32 @@ def initial_scale(mesh: trimesh.Trimesh, p_WP: np.ndarray, rng: np.random.Genera
     return float(np.mean(obs_ext[:2] / np.maximum(mesh_ext[:2], 1e-9)))
 
 
-def _model_partial(renderer: MeshRenderer, crop: CropView, X_WO: np.ndarray, scale: float, radius_O: float):
+def _model_partial(renderer: MeshRenderer, crop: CropView, X_WO: np.ndarray, scale: float, radius_O: float,
+                   occlusion: AlignConfig | None = None):
     """World-frame visible cloud of the mesh at ``(X_WO, scale)`` seen by ``crop``'s camera,
-    and the rendered depth."""
+    and the rendered depth. With ``occlusion`` (a config with ``refine_occlusion``) the cloud
+    leaves out the pixels behind a nearer observed surface that is not the object
+    (:func:`occluded_pixels`): the camera cannot have seen them, so the observed cloud has no
+    partner for them (they shrank the bbox scale of held objects by 10-20 %)."""
     X_VO = invert(crop.X_WV) @ X_WO
     z = float(X_VO[2, 3])
     depth = renderer.render_depth(invert(X_VO), crop.intrinsics, scale=scale, near=max(1e-3, z - 3 * scale * radius_O),
                                   far=z + 3 * scale * radius_O)
-    return transform_points(crop.X_WV, crop_points(crop, depth, observed=False)), depth
+    shown = depth
+    if occlusion is not None and occlusion.refine_occlusion:
+        shown = np.where(occluded_pixels(depth, crop, occlusion), np.nan, depth)
+    return transform_points(crop.X_WV, crop_points(crop, shown, observed=False)), depth
 
 
 def _selection_score(renderer: MeshRenderer, crop, X_WO: np.ndarray, scale: float, radius_O: float,
-                     config: AlignConfig) -> float:
+                     config: AlignConfig, sampler: TextureSampler | None = None) -> float:
     """Visibility-aware re-rendered score of a refined pose (:func:`view_score`) plus, for a
-    textured mesh, the weighted colour agreement (:func:`color_agreement`)."""
+    textured mesh, the weighted colour agreement: of the texture at the shown surface with
+    ``sampler`` (:func:`texture_agreement`), else of the lit render (:func:`color_agreement`)."""
     _, depth = _model_partial(renderer, crop, X_WO, scale, radius_O)
     score = view_score(depth, crop, config)
+    if sampler is not None and config.selection_color_weight > 0 and np.isfinite(score):
+        return float(score + config.selection_color_weight * texture_agreement(sampler, depth, crop, X_WO, scale))
     if renderer.textured and config.selection_color_weight > 0 and np.isfinite(score):
         z = float((invert(crop.X_WV) @ X_WO)[2, 3])
         color = renderer.render_color(invert(invert(crop.X_WV) @ X_WO), crop.intrinsics, scale=scale,
@@ -90,14 +102,14 @@ def _refine(renderer: MeshRenderer, crop_hi, p_WP: np.ndarray, X_WO: np.ndarray,
     X_WO = X_WO.copy()
     best_score = -np.inf
     for round_ in range(config.refine_rounds):
-        p_model, _ = _model_partial(renderer, crop_hi, X_WO, scale, radius_O)
+        p_model, _ = _model_partial(renderer, crop_hi, X_WO, scale, radius_O, config)
         if len(p_model) < 30:
             raise AlignmentError("the model's rendered partial cloud is (almost) empty at the coarse pose")
         k = float(np.clip(bbox_scale_ratio(p_model, p_WP), 0.7, 1.4))
         m = p_model.mean(axis=0)
         X_WO[:3, 3] = m + k * (X_WO[:3, 3] - m)
         scale *= k
-        p_model, _ = _model_partial(renderer, crop_hi, X_WO, scale, radius_O)
+        p_model, _ = _model_partial(renderer, crop_hi, X_WO, scale, radius_O, config)
         candidates = register(p_model, p_WP, config, rng, voxel=voxel, use_ransac=ransac and round_ == 0)
         best_score, X_best = -np.inf, X_WO
         for candidate in candidates:
@@ -164,6 +176,8 @@ def align_two_stage(mesh: trimesh.Trimesh, observation: Observation, config: Ali
     # only from the refine_keep best by the selection score (most turned copies are
     # plainly wrong after one round; refining them further would only cost time).
     first_round = dataclasses.replace(config, refine_rounds=1)
+    sampler = (TextureSampler(mesh) if renderer.textured and config.selection_color_weight > 0
+               and config.selection_color_source == "texture" else None)
     refined, failures = [], []
     for X, s, ransac in starts:
         try:
@@ -171,7 +185,7 @@ def align_two_stage(mesh: trimesh.Trimesh, observation: Observation, config: Ali
         except AlignmentError as exc:  # this hypothesis renders (almost) nothing; others may
             failures.append(str(exc))
             continue
-        refined.append((X, s, _selection_score(renderer, crop_hi, X, s, radius_O, config)))
+        refined.append((X, s, _selection_score(renderer, crop_hi, X, s, radius_O, config, sampler)))
     if config.refine_rounds > 1:
         more_rounds = dataclasses.replace(config, refine_rounds=config.refine_rounds - 1)
         kept = sorted(range(len(refined)), key=lambda i: -refined[i][2])[: config.refine_keep]
@@ -181,7 +195,7 @@ def align_two_stage(mesh: trimesh.Trimesh, observation: Observation, config: Ali
                                   ransac=False)
             except AlignmentError:
                 continue  # keep the first-round pose of this start
-            refined[i] = (X, s, _selection_score(renderer, crop_hi, X, s, radius_O, config))
+            refined[i] = (X, s, _selection_score(renderer, crop_hi, X, s, radius_O, config, sampler))
     if not refined:
         raise AlignmentError(failures[0])
     X_WO, scale, _ = max(refined, key=lambda r: r[2])

@@ -24,12 +24,16 @@ Three pieces, used by :func:`~drake_twin.twin.align.pipeline.align_two_stage`:
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
+import trimesh
+from scipy.spatial import cKDTree
 
-from drake_twin.geometry import make_transform, rotation_from_axis_angle
-from drake_twin.twin.align.types import AlignConfig
+from drake_twin.geometry import invert, make_transform, rotation_from_axis_angle, transform_points
+from drake_twin.twin.align.types import AlignConfig, AlignmentError
 
-__all__ = ["box_turn_seeds", "view_score", "color_agreement", "turned"]
+__all__ = ["box_turn_seeds", "view_score", "color_agreement", "turned", "TextureSampler", "albedo_image",
+           "chroma_agreement", "texture_agreement"]
 
 
 def turned(X_WO: np.ndarray, scale: float, center_O: np.ndarray, axis: np.ndarray, angle: float) -> np.ndarray:
@@ -122,3 +126,114 @@ def color_agreement(color_r: np.ndarray, depth_r: np.ndarray, crop, *, bins: flo
         std = np.sqrt(np.bincount(label, x * x) / n)
         x /= np.maximum(std, min_std)[label]  # a face with less spread is flat: its noise is no evidence
     return float(np.mean(a * b))
+
+
+class TextureSampler:
+    """The texture colour (albedo, no lighting) of a textured mesh at points on its surface.
+
+    The rendered colour of a dark object is quantised to a few grey levels (the foam
+    brick renders at red ~15 of 255), so its print barely shows; the texture itself has
+    the full 8 bits. Built once per mesh: a barycentric lattice on every face, about
+    ``spacing`` x the mesh's largest extent apart, each lattice point with its texture
+    colour; a query returns the colour of the nearest lattice point (deterministic, no
+    random draw). A face is split into at most ``max_subdivision`` steps per side (a
+    12-triangle box gets 64, ~2000 points a face). Spacing 0.02 and 0.01 selected alike
+    on the recorded trials (75 of 76); 0.02 builds in ~0.07 s for a 3000-face mesh.
+    """
+
+    def __init__(self, mesh: trimesh.Trimesh, *, spacing: float = 0.02, max_subdivision: int = 64):
+        visual = getattr(mesh, "visual", None)
+        image = getattr(getattr(visual, "material", None), "image", None)
+        if getattr(visual, "uv", None) is None or image is None:
+            raise AlignmentError("TextureSampler: the mesh has no texture (TextureVisuals with UVs and an image)")
+        if not 0 < spacing <= 1 or max_subdivision < 1:
+            raise AlignmentError(f"TextureSampler: spacing must be in (0, 1] of the extent and max_subdivision >= 1, "
+                                 f"got {spacing}, {max_subdivision}")
+        triangles = np.asarray(mesh.triangles, dtype=float)
+        uv = np.asarray(visual.uv, dtype=float)[np.asarray(mesh.faces)]
+        extent = float(np.ptp(mesh.vertices, axis=0).max())
+        edge = np.linalg.norm(triangles - np.roll(triangles, 1, axis=1), axis=2).max(axis=1)
+        levels = np.clip(np.ceil(edge / (spacing * extent)), 1, max_subdivision).astype(int)
+        points, uvs = [], []
+        for k in np.unique(levels):
+            i, j = np.meshgrid(np.arange(k + 1), np.arange(k + 1))
+            keep = i + j <= k
+            bary = np.column_stack([i[keep], j[keep], k - i[keep] - j[keep]]) / k  # (M, 3)
+            faces = levels == k
+            points.append(np.einsum("mi,fij->fmj", bary, triangles[faces]).reshape(-1, 3))
+            uvs.append(np.einsum("mi,fij->fmj", bary, uv[faces]).reshape(-1, 2))
+        self._tree = cKDTree(np.concatenate(points))
+        self._rgb = trimesh.visual.color.uv_to_color(np.concatenate(uvs), image)[:, :3].astype(np.float32)
+
+    def __len__(self) -> int:
+        return len(self._rgb)
+
+    def __call__(self, p_O: np.ndarray) -> np.ndarray:
+        """Texture RGB ``(N, 3)`` float (0-255) at points ``p_O (N, 3)`` of the unit mesh's frame."""
+        _, nearest = self._tree.query(np.asarray(p_O, dtype=float).reshape(-1, 3))
+        return self._rgb[nearest]
+
+
+def albedo_image(sampler: TextureSampler, depth_r: np.ndarray, crop, X_WO: np.ndarray, scale: float) -> np.ndarray:
+    """The texture colour ``(h, w, 3)`` float of the surface a rendered depth ``(h, w)``
+    shows (the mesh at ``(X_WO, scale)`` in ``crop``'s camera), NaN where it shows none:
+    the rendered colour without the renderer's lights or 8-bit shading."""
+    seen = np.isfinite(depth_r)
+    out = np.full(depth_r.shape + (3,), np.nan, dtype=np.float32)
+    if seen.any():
+        p_W = transform_points(crop.X_WV, crop.points_V(depth_r, seen))
+        out[seen] = sampler(transform_points(invert(X_WO), p_W) / scale)
+    return out
+
+
+def _masked_blur(image: np.ndarray, mask: np.ndarray, sigma: float) -> np.ndarray:
+    """Gaussian blur ``(h, w, c)`` of ``image`` over the pixels ``mask`` only (normalised
+    convolution: the background does not bleed into the object's border)."""
+    if sigma <= 0:
+        return image
+    weight = cv2.GaussianBlur(mask.astype(np.float32), (0, 0), sigma)
+    blurred = cv2.GaussianBlur(np.where(mask[..., None], image, 0).astype(np.float32), (0, 0), sigma)
+    return blurred / np.maximum(weight, 1e-6)[..., None]
+
+
+def chroma_agreement(albedo: np.ndarray, depth_r: np.ndarray, crop, *, sigma: float = 1.0, erode: int = 1,
+                     min_pixels: int = 50) -> float:
+    """Correlation ``[-1, 1]`` of the rg-chromaticity (``R / (R + G + B)``, ``G / (...)``)
+    of the texture ``albedo (h, w, 3)`` (:func:`albedo_image`) and of the observed crop,
+    over the object's pixels both see, eroded by ``erode`` pixels (the silhouette's border
+    mixes in the background), both images blurred by ``sigma`` pixels within those pixels
+    first (sensor noise); the mean of the two channels' Pearson correlations.
+
+    Chromaticity does not change with the shading (a dim face has the hue of a lit one),
+    so no grouping by surface direction is needed, and it sees what grey levels miss: a
+    mustard bottle's blue back label and its red front one are alike in grey, unlike in
+    hue (benchmarks/results/alignment.md: it picked the right refined start in 49 of the
+    50 recorded trials where one was among them, the grey-level
+    :func:`color_agreement` of the rendered colour in 47). 0 where fewer than
+    ``min_pixels`` are shared."""
+    both = np.isfinite(depth_r) & crop.mask & ~crop.ignore
+    inner = both
+    if erode:
+        inner = cv2.erode(both.astype(np.uint8), np.ones((3, 3), np.uint8), iterations=erode).astype(bool)
+    if np.count_nonzero(inner) < min_pixels:
+        return 0.0
+    values = []
+    for image in (np.nan_to_num(np.asarray(albedo, dtype=np.float32)), np.asarray(crop.color, dtype=np.float32)):
+        image = _masked_blur(image, both, sigma)[inner]
+        chroma = image[:, :2] / np.maximum(image.sum(axis=1, keepdims=True), 1.0)
+        values.append(chroma - chroma.mean(axis=0))
+    a, b = values
+    den = np.sqrt((a * a).sum(axis=0) * (b * b).sum(axis=0))
+    return float(np.mean((a * b).sum(axis=0) / np.maximum(den, 1e-12)))
+
+
+def texture_agreement(sampler: TextureSampler, depth_r: np.ndarray, crop, X_WO: np.ndarray, scale: float) -> float:
+    """How well the texture of the surface a hypothesis shows matches the observed colour,
+    ``[-2, 2]``: :func:`chroma_agreement` (hue) plus :func:`color_agreement` (the grey-level
+    print within groups of alike-facing pixels) of its :func:`albedo_image`. The hue tells
+    the mustard bottle's front label from its back one, the grey print the foam brick's
+    holes; on the recorded trials the sum picked the right refined start in 92 of 93 where
+    one was among them, hue alone in 91, the grey print of the lit render (the former term) in 90
+    (benchmarks/results/alignment.md)."""
+    albedo = albedo_image(sampler, depth_r, crop, X_WO, scale)
+    return chroma_agreement(albedo, depth_r, crop) + color_agreement(albedo, depth_r, crop)

@@ -67,6 +67,9 @@ class AlignConfig:
     refine_keep: int = 3                       # starts refined past the first round (best by selection score)
     free_space_weight: float = 0.5             # selection: - w_v (rendered pixels in front of an observed surface)
     selection_color_weight: float = 1.0        # selection: + w (colour correlation, select.py), textured meshes only
+    selection_color_source: Literal["texture", "render"] = "texture"  # selection colour: the texture at the shown
+    # surface (hue + grey print, select.texture_agreement) or the lit render's grey print (select.color_agreement)
+    refine_occlusion: bool = True              # refinement: model pixels behind a nearer non-object surface left out
     direct_points: int = 5000                  # surface samples of the whole mesh in the direct baseline
     coarse_occlusion: bool = True              # coarse + pre-filter: rendered pixels behind a nearer non-object surface are not compared
     spin_hypotheses: int = 0                   # coarse: best hypotheses also turned 360/n deg steps about each box axis; 0 = off
@@ -93,6 +96,9 @@ class AlignConfig:
         if self.free_space_weight < 0 or self.selection_color_weight < 0:
             raise ValueError(f"free_space_weight and selection_color_weight must be >= 0, got "
                              f"{self.free_space_weight}, {self.selection_color_weight}")
+        if self.selection_color_source not in ("texture", "render"):
+            raise ValueError(f"selection_color_source must be 'texture' or 'render', "
+                             f"got {self.selection_color_source!r}")
         if self.refine_hypotheses < 1 or self.hypothesis_separation < 0 or self.refine_keep < 1:
             raise ValueError("refine_hypotheses must be >= 1, refine_keep >= 1 and hypothesis_separation >= 0 rad")
         if self.spin_hypotheses == 1 or self.spin_hypotheses < 0 or self.spin_top_k < 1 or self.spin_local_top_k < 0:

@@ -1,0 +1,77 @@
+"""Refinement of a partly hidden object: the model-side partial cloud leaves out what a
+nearer non-object surface hides (AlignConfig.refine_occlusion), so the bounding-box scale
+compares like with like.
+
+Synthetic: a box seen from a 320x240 camera behind a plate (not the object, not the robot:
+another object or an arm link outside the exclusion boxes) that hides about half of it;
+the mask holds only the object's visible pixels; 1 mm depth noise.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+
+from drake_twin.episode import CameraInfo, CameraView
+from drake_twin.geometry import CameraIntrinsics, invert, look_at, make_transform, rotation_from_rpy
+from drake_twin.twin.align import AlignConfig, Observation, align_two_stage
+from drake_twin.twin.align.coarse import make_crop
+from drake_twin.twin.align.pipeline import _model_partial
+from drake_twin.twin.align.refine import bbox_scale_ratio
+from drake_twin.twin.render import MeshRenderer
+
+X_WC = look_at([0.45, -0.35, 0.5], [0.0, 0.0, 0.05])
+INTRINSICS = CameraIntrinsics.from_fov_y(320, 240, np.radians(45.0))
+SCALE = 0.12
+EXTENTS = np.array([1.0, 0.7, 0.5])  # unit box
+
+
+def hidden_scene():
+    mesh = trimesh.creation.box(EXTENTS)
+    X_WO = make_transform(rotation_from_rpy([0.0, 0.0, 0.4]), [0.0, 0.0, SCALE * EXTENTS[2] / 2])
+    depth = MeshRenderer(mesh).render_depth(invert(X_WO) @ X_WC, INTRINSICS, scale=SCALE, near=0.05, far=3.0)
+    # a thin plate between the camera and the box's +x half, 10 cm in front of it
+    towards_camera = (X_WC[:3, 3] - X_WO[:3, 3]) / np.linalg.norm(X_WC[:3, 3] - X_WO[:3, 3])
+    X_WB = look_at(X_WO[:3, 3] + 0.10 * towards_camera + [0.06, 0.03, 0.0], X_WC[:3, 3])
+    plate = MeshRenderer(trimesh.creation.box((0.08, 0.3, 0.004)))
+    plate_depth = plate.render_depth(invert(X_WB) @ X_WC, INTRINSICS, near=0.05, far=3.0)
+    in_front = np.isfinite(plate_depth) & ~(plate_depth > depth)
+    mask = np.isfinite(depth) & ~in_front
+    depth = np.where(in_front, plate_depth, depth)
+    depth = (depth + np.random.default_rng(2).normal(0.0, 0.001, depth.shape)).astype(np.float32)
+    color = np.zeros((INTRINSICS.height, INTRINSICS.width, 3), np.uint8)
+    obs = Observation(mask, CameraView(color, depth, CameraInfo(INTRINSICS, X_WC))).validated()
+    return mesh, X_WO, obs
+
+
+@pytest.fixture(scope="module")
+def scene():
+    return hidden_scene()
+
+
+def test_model_partial_leaves_out_what_the_plate_hides(scene):
+    mesh, X_WO, obs = scene
+    config = AlignConfig()
+    crop = make_crop(obs, obs.p_WP, config.refine_render_size, config.crop_margin, None)
+    renderer, radius = MeshRenderer(mesh), float(np.linalg.norm(EXTENTS) / 2)
+    p_all, _ = _model_partial(renderer, crop, X_WO, SCALE, radius)
+    p_off, _ = _model_partial(renderer, crop, X_WO, SCALE, radius, AlignConfig(refine_occlusion=False))
+    p_shown, _ = _model_partial(renderer, crop, X_WO, SCALE, radius, config)
+    assert len(p_off) == len(p_all)
+    # the plate hides a good part of the box: measured 4475 of 14747 points left out
+    assert len(p_shown) < 0.8 * len(p_all)
+    # like with like: the shown surface's box matches the observed one's within 3 % (1 mm noise
+    # on a 12 cm box, 2-98 % percentile extents); with the hidden part the model's box is
+    # larger and the scale would shrink (measured 1.007 vs 0.852)
+    assert abs(bbox_scale_ratio(p_shown, obs.p_WP) - 1.0) < 0.03
+    assert bbox_scale_ratio(p_all, obs.p_WP) < 0.9
+
+
+def test_two_stage_scale_of_the_hidden_box(scene):
+    mesh, X_WO, obs = scene
+    result = align_two_stage(mesh, obs, AlignConfig(), rng=np.random.default_rng(0))
+    # 3 % scale, 5 mm: the tolerances of tests/test_align.py (measured 0.1-0.3 %, 1.1-1.6 mm over
+    # three seeds; with refine_occlusion off 0.849 of the scale and 15 mm off, every seed)
+    assert abs(result.scale / SCALE - 1.0) < 0.03, result.scale / SCALE
+    assert np.linalg.norm(result.X_WO[:3, 3] - X_WO[:3, 3]) < 0.005

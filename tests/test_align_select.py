@@ -1,0 +1,175 @@
+"""The selection's texture term (drake_twin/twin/align/select.py): the texture sampler, the
+albedo image of a hypothesis, the chromaticity agreement and their sum.
+
+Observations are synthetic: a textured box rendered lit by MeshRenderer (its headlight)
+from a 320x240 camera, brightened and offset (x 1.4 + 15) so the camera's lights are not
+the renderer's, with 1 mm depth noise, as in tests/test_align.py.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+import trimesh
+
+from drake_twin.episode import CameraInfo, CameraView
+from drake_twin.geometry import CameraIntrinsics, invert, look_at, make_transform, rotation_angle, rotation_from_rpy
+from drake_twin.twin.align import AlignConfig, AlignmentError, Observation, align_two_stage
+from drake_twin.twin.align.coarse import make_crop
+from drake_twin.twin.align.select import (TextureSampler, albedo_image, chroma_agreement, color_agreement,
+                                          texture_agreement, turned, view_score)
+from drake_twin.twin.render import MeshRenderer
+
+X_WC = look_at([0.45, -0.35, 0.5], [0.0, 0.0, 0.05])
+INTRINSICS = CameraIntrinsics.from_fov_y(320, 240, np.radians(45.0))
+BOX = np.array([1.0, 0.6, 0.45])   # unit mesh extents (x front-back, y, z up)
+SCALE = 0.12                       # a 12 cm box
+YELLOW, RED, BLUE = (200, 190, 30), (200, 40, 40), (40, 40, 200)  # red and blue alike in grey (93.3)
+
+
+def labelled_box() -> trimesh.Trimesh:
+    """The mustard bottle's case: a yellow box with a label band across its +y and -y
+    faces, red on +y, blue on -y, alike in grey level: the half turn about z (which swaps the
+    two faces) has the same geometry and the same grey print; only the hue tells them apart."""
+    from PIL import Image
+
+    tile = 64
+    image = np.zeros((tile, 6 * tile, 3), np.uint8)
+    image[:] = YELLOW
+    image[tile // 3: 2 * tile // 3, 0:tile] = RED          # tile 0: +y face's band
+    image[tile // 3: 2 * tile // 3, tile:2 * tile] = BLUE  # tile 1: -y face's band
+    half = BOX / 2.0
+    vertices, faces, uv = [], [], []
+    for index, (axis, sign) in enumerate([(1, 1.0), (1, -1.0), (0, 1.0), (0, -1.0), (2, 1.0), (2, -1.0)]):
+        a, b = [k for k in range(3) if k != axis]
+        n0 = len(vertices)
+        for s_a, s_b in ((-1, -1), (1, -1), (1, 1), (-1, 1)):
+            p = np.zeros(3)
+            p[axis], p[a], p[b] = sign * half[axis], s_a * half[a], s_b * half[b]
+            vertices.append(p)
+            uv.append(((index + (0.02 + 0.96 * (s_a + 1) / 2)) / 6.0, 0.02 + 0.96 * (s_b + 1) / 2))
+        c = vertices[n0:]
+        outward = np.cross(c[1] - c[0], c[2] - c[0]) @ (np.eye(3)[axis] * sign) > 0
+        quad = [(n0, n0 + 1, n0 + 2), (n0, n0 + 2, n0 + 3)]
+        faces += quad if outward else [f[::-1] for f in quad]
+    visual = trimesh.visual.TextureVisuals(uv=np.array(uv), image=Image.fromarray(image))
+    return trimesh.Trimesh(np.array(vertices), np.array(faces), visual=visual, process=False)
+
+
+def observe(mesh, X_WO, rng) -> Observation:
+    renderer = MeshRenderer(mesh)
+    X_OC = invert(X_WO) @ X_WC
+    depth = renderer.render_depth(X_OC, INTRINSICS, scale=SCALE, near=0.05, far=3.0)
+    color = renderer.render_color(X_OC, INTRINSICS, scale=SCALE, near=0.05, far=3.0)
+    color = np.clip(1.4 * color.astype(float) + 15.0, 0, 255).astype(np.uint8)
+    depth = (depth + rng.normal(0.0, 0.001, depth.shape)).astype(np.float32)
+    return Observation(np.isfinite(depth), CameraView(color, depth, CameraInfo(INTRINSICS, X_WC)))
+
+
+@pytest.fixture(scope="module")
+def scene():
+    mesh = labelled_box()
+    # the camera sits at -y, +x: the -y (blue) face, +x end and top are in view
+    X_WO = make_transform(rotation_from_rpy([0.0, 0.0, 0.3]), [0.0, 0.0, SCALE * BOX[2] / 2])
+    obs = observe(mesh, X_WO, np.random.default_rng(3)).validated()
+    config = AlignConfig()
+    crop = make_crop(obs, obs.p_WP, config.refine_render_size, config.crop_margin, None)
+    return mesh, X_WO, obs, crop, MeshRenderer(mesh), TextureSampler(mesh)
+
+
+def _render(renderer, crop, X):
+    X_OV = invert(invert(crop.X_WV) @ X)
+    depth = renderer.render_depth(X_OV, crop.intrinsics, scale=SCALE, near=0.05, far=3.0)
+    return depth, renderer.render_color(X_OV, crop.intrinsics, scale=SCALE, near=0.05, far=3.0)
+
+
+def test_texture_sampler_returns_the_texture_colour(scene):
+    mesh, *_, sampler = scene
+    half = BOX / 2.0
+    # face centres, away from the band's edges: the nearest lattice point lies in the same
+    # uniform patch of the texture, so the colour is exact (0 tolerance beyond float rounding)
+    p_O = np.array([[0.0, half[1], 0.0], [0.0, -half[1], 0.0], [0.0, half[1], 0.9 * half[2]], [half[0], 0.0, 0.0]])
+    np.testing.assert_allclose(sampler(p_O), [RED, BLUE, YELLOW, YELLOW], atol=1e-6)
+    # a barycentric lattice of k = ceil(longest edge / (0.02 x extent)) steps a triangle,
+    # (k + 1)(k + 2) / 2 points each (edges shared by two triangles counted twice): exact
+    triangles = mesh.triangles
+    longest = np.linalg.norm(triangles - np.roll(triangles, 1, axis=1), axis=2).max(axis=1)
+    k = np.ceil(longest / 0.02).astype(int)
+    assert len(sampler) == int(np.sum((k + 1) * (k + 2) // 2))
+
+
+def test_texture_sampler_rejects_untextured_meshes_and_bad_spacing(scene):
+    mesh = scene[0]
+    with pytest.raises(AlignmentError, match="no texture"):
+        TextureSampler(trimesh.creation.box())
+    with pytest.raises(AlignmentError, match="spacing must be in"):
+        TextureSampler(mesh, spacing=0.0)
+
+
+def test_albedo_image_is_the_texture_without_the_lights(scene):
+    mesh, X_WO, obs, crop, renderer, sampler = scene
+    depth, color = _render(renderer, crop, X_WO)
+    albedo = albedo_image(sampler, depth, crop, X_WO, SCALE)
+    seen = np.isfinite(depth)
+    assert np.all(np.isnan(albedo[~seen])) and np.all(np.isfinite(albedo[seen]))
+    # every shown pixel has one of the three texture colours, whatever the face's lighting
+    # (the render's own colours spread over the shades of each); 2 % slack for lattice points
+    # across a face's edge or the band's border
+    palette = np.array([YELLOW, RED, BLUE], dtype=float)
+    nearest = np.abs(albedo[seen][:, None, :] - palette[None]).sum(axis=2).min(axis=1)
+    assert np.mean(nearest < 1.0) > 0.98
+    assert len(np.unique(color[seen].reshape(-1, 3), axis=0)) > 20  # the lit render is shaded
+
+
+def test_chroma_agreement_ignores_shading(scene):
+    """Chromaticity is the same on a lit and a dim face: the observed colour darkened by 0.3
+    to 1.0 per pixel (a smooth ramp) correlates with the albedo as before."""
+    mesh, X_WO, obs, crop, renderer, sampler = scene
+    depth, _ = _render(renderer, crop, X_WO)
+    albedo = albedo_image(sampler, depth, crop, X_WO, SCALE)
+    flat = np.nan_to_num(albedo).astype(np.uint8)
+    ramp = np.linspace(0.3, 1.0, crop.color.shape[1])[None, :, None]
+    shaded = dataclasses.replace(crop, color=np.clip(flat * ramp, 0, 255).astype(np.uint8))
+    # the texture's own colours: 1 up to 8-bit rounding of the darkened colours; 0.95 leaves that room
+    assert chroma_agreement(albedo, depth, dataclasses.replace(crop, color=flat)) > 0.95
+    assert chroma_agreement(albedo, depth, shaded) > 0.95
+    # too few shared pixels: no evidence either way
+    assert chroma_agreement(albedo, np.full_like(depth, np.nan), crop) == 0.0
+
+
+def test_hue_tells_the_half_turned_label_apart(scene):
+    """The half turn about z shows the red band where the blue one is: the same geometry and
+    grey print (the former term, the lit render's grey levels, scores both alike), opposite hue."""
+    mesh, X_WO, obs, crop, renderer, sampler = scene
+    X_turned = turned(X_WO, SCALE, np.zeros(3), [0.0, 0.0, 1.0], np.pi)
+    (d_right, c_right), (d_turned, c_turned) = _render(renderer, crop, X_WO), _render(renderer, crop, X_turned)
+    # geometry and grey print alike: view score 0.934 vs 0.934, grey 0.223 vs 0.224 (the box is
+    # symmetric under the turn, the two bands equally grey)
+    assert abs(view_score(d_right, crop, AlignConfig()) - view_score(d_turned, crop, AlignConfig())) < 0.01
+    assert abs(color_agreement(c_right, d_right, crop) - color_agreement(c_turned, d_turned, crop)) < 0.1
+    right = texture_agreement(sampler, d_right, crop, X_WO, SCALE)
+    wrong = texture_agreement(sampler, d_turned, crop, X_turned, SCALE)
+    # hue: measured 1.19 vs 0.22 of [-2, 2] (chromaticity 0.98 vs 0.00); half that gap is far
+    # above the geometric differences (< 0.01) the selection has to outweigh between such twins
+    assert right - wrong > 0.5, (right, wrong)
+
+
+def test_two_stage_picks_the_label_by_its_hue(scene):
+    mesh, X_WO, *_ = scene
+    obs = observe(mesh, X_WO, np.random.default_rng(3))
+    result = align_two_stage(mesh, obs, AlignConfig(), rng=np.random.default_rng(4))
+    # the box's half turn about x keeps the blue band in view and looks the same: allowed
+    X_sym = [X_WO, X_WO @ make_transform(rotation_from_rpy([np.pi, 0.0, 0.0]))]
+    angle = min(rotation_angle(X[:3, :3].T @ result.X_WO[:3, :3]) for X in X_sym)
+    # the test_align tolerances (5 mm, 5 deg): ICP on 1 mm noise lands well within them
+    # (measured 0.2 deg, 1.2 mm); with selection_color_source 'render' (the lit render's
+    # grey print) this draw ends on the half turn about z, 179.9 deg off
+    assert angle < np.radians(5.0), np.degrees(angle)
+    assert np.linalg.norm(result.X_WO[:3, 3] - X_WO[:3, 3]) < 0.005
+
+
+def test_bad_selection_color_source_is_a_clear_error():
+    with pytest.raises(ValueError, match="selection_color_source must be 'texture' or 'render'"):
+        AlignConfig(selection_color_source="hue")
