@@ -2,7 +2,7 @@
 
     .venv/bin/python benchmarks/alignment.py [--quick] [--trials N] [--seed S]
         [--out benchmarks/results/alignment.md] [--bop FOLDER ...] [--failures DIR]
-        [--rows 'foam box:free' 'mug:held' ...] [--texture transferred|none]
+        [--rows 'foam box:free' 'mug:held' ...] [--texture transferred|none] [--no-grasp]
 
 Rendered rows: for every object (the paper's mug, box, foam box, bottle, banana, cup
 and the library's / YCB stand-ins) and two conditions — free on the table, and held
@@ -12,7 +12,8 @@ twin builder does) — each trial:
 
 1. places the TRUE object (free: random yaw on the table; held: random rotation
    between the pads of a tool pose whose approach axis lies within 50 deg of
-   straight down) and renders the base camera from a random view (azimuth +-60 deg,
+   straight down, the fingers closed until both pads touch it, :func:`held_pose`)
+   and renders the base camera from a random view (azimuth +-60 deg,
    elevation 20-50 deg, 0.55-0.8 m) with the world simulator's D405-like noise; the
    mask is the object's visible pixels (the arm occludes in the held case);
 2. makes the "generated" mesh (:func:`generated_mesh`: recentred, unit extent,
@@ -20,7 +21,9 @@ twin builder does) — each trial:
    by default (``--texture transferred``), textured as Hunyuan3D-Paint would
    (:func:`transfer_texture`: the true texture, blurred and colour-shifted, carried
    over by nearest surface points);
-3. aligns it with :func:`align_two_stage` and :func:`align_direct` (default AlignConfig).
+3. aligns it with :func:`align_two_stage` and :func:`align_direct` (default AlignConfig);
+   held rows tell the two-stage method the grasp (``grasp=``: the pads at the tool pose
+   and the measured opening, as the twin builder does; ``--no-grasp``: not).
 
 Real rows (``--bop``): BOP-like frame folders (:mod:`drake_twin.twin.bop`), aligned
 with the frame's own mesh (the true model: no generation error).
@@ -46,7 +49,7 @@ import numpy as np
 import trimesh
 
 from drake_twin.geometry import make_transform, rotation_from_axis_angle, rotation_from_quaternion
-from drake_twin.twin.align import AlignConfig, Observation, align_direct, align_two_stage
+from drake_twin.twin.align import AlignConfig, GraspContact, Observation, align_direct, align_two_stage
 from drake_twin.twin.bop import load_bop_frame, model_points, pose_errors, symmetry_transforms
 
 # Symmetry of each object about its bounding-box centre (drake_twin.twin.bop.SYMMETRY_KINDS):
@@ -154,24 +157,47 @@ def _view(world, rng: np.random.Generator, target: np.ndarray):
     return render_camera(world, "base", rng=rng)
 
 
-def held_pose(world, V_O: np.ndarray, rng: np.random.Generator, *, attempts: int = 30):
+def held_pose(world, points_O: np.ndarray, rng: np.random.Generator, *, attempts: int = 30):
     """Put the arm at a random reachable grasp and the object between its pads:
-    ``(X_WO, exclude_fn)``; the fingers close on the object's extent along the closing axis."""
+    ``(X_WO, exclude_fn, grasp)``. Physical grasp: the object (its dense surface samples
+    ``points_O``) is centred across the pads with its near end 30 % of a pad depth past the
+    pads' centre towards the palm; the fingers close symmetrically until both pads touch it
+    within their footprint (``|x| <= pad width / 2``, ``|z| <= pad depth / 2`` in the pad
+    frame), which also centres it between them. Draws with an object point inside a finger
+    or the palm box, or an opening above 90 % of the gripper's, are redrawn. ``grasp``: what
+    the robot knows (:class:`GraspContact`: pads at the tool pose, the measured opening =
+    the commanded finger width, 2 mm wider than the contact so the rendered fingers do not
+    cut the surface)."""
     from drake_twin.errors import PlanningError
     from drake_twin.twin.builder import TwinConfig, gripper_exclude_fn
     from drake_twin.world.kinematics import set_arm_positions, set_gripper_width, set_home, solve_ik, tool_pose
 
-    cfg = world.robot_config
-    X_TP = cfg.pad.X_TG()  # pad frame P in the tool frame: y closing, z approach
+    cfg, twin_cfg = world.robot_config, TwinConfig()
+    pad = cfg.pad
+    X_TP = pad.X_TG()  # pad frame P in the tool frame: y closing, z approach
+    palm_lo = np.array([0.0, 0.0, twin_cfg.gripper_palm_z]) - np.asarray(twin_cfg.gripper_palm_size) / 2
+    palm_hi = palm_lo + np.asarray(twin_cfg.gripper_palm_size)
     for _ in range(attempts):
         down = rotation_from_axis_angle([np.cos(a := rng.uniform(0, 2 * np.pi)), np.sin(a), 0.0], rng.uniform(0, 0.87))
         R_WP = down @ rotation_from_axis_angle([1, 0, 0], np.pi) @ rotation_from_axis_angle([0, 0, 1],
                                                                                          rng.uniform(-np.pi, np.pi))
         p_WP = [0.35 + rng.uniform(-0.05, 0.05), rng.uniform(-0.1, 0.1), 0.3]
         R_PO = rotation_from_quaternion(rng.normal(size=4))
-        p_P = V_O @ R_PO.T
-        width = float(np.ptp(p_P[:, 1]))
+        p_P = points_O @ R_PO.T
+        lo, hi = p_P.min(0), p_P.max(0)
+        p_P = p_P - [(lo[0] + hi[0]) / 2, 0.0, lo[2] + 0.3 * pad.depth]
+        footprint = (np.abs(p_P[:, 0]) <= pad.width / 2) & (np.abs(p_P[:, 2]) <= pad.depth / 2)
+        if not footprint.any():
+            continue
+        y_lo, y_hi = p_P[footprint, 1].min(), p_P[footprint, 1].max()
+        p_P[:, 1] -= (y_lo + y_hi) / 2  # the fingers close symmetrically: the object ends up centred
+        width = float(y_hi - y_lo)
         if width > 0.9 * cfg.max_gripper_width:
+            continue
+        in_finger = ((np.abs(p_P[:, 0]) <= pad.width / 2) & (np.abs(p_P[:, 2]) <= pad.depth / 2)
+                     & (np.abs(p_P[:, 1]) > width / 2 + 1e-4) & (np.abs(p_P[:, 1]) <= width / 2 + pad.thickness))
+        in_palm = np.all((p_P >= palm_lo) & (p_P <= palm_hi), axis=1)
+        if np.any(in_finger | in_palm):
             continue
         set_home(world)
         try:
@@ -181,12 +207,11 @@ def held_pose(world, V_O: np.ndarray, rng: np.random.Generator, *, attempts: int
         set_arm_positions(world, q)
         set_gripper_width(world, width + 0.002)
         X_WT = tool_pose(world)
-        lo, hi = p_P.min(0), p_P.max(0)
-        # centred across and along the closing axis; the near end 30 % of a pad depth in
-        t = -np.array([(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, lo[2] + 0.3 * cfg.pad.depth])
+        t = p_P[0] - R_PO @ points_O[0]  # the placement above as a translation of O in P
         X_WO = X_WT @ X_TP @ make_transform(R_PO, t)
-        return X_WO, gripper_exclude_fn(X_WT, width, TwinConfig(), pad=cfg.pad)
-    raise RuntimeError(f"no reachable grasp of a {np.ptp(V_O, axis=0)} m object in {attempts} attempts")
+        grasp = GraspContact.from_tool(X_WT, width + 0.002, pad)
+        return X_WO, gripper_exclude_fn(X_WT, width, twin_cfg, pad=pad), grasp
+    raise RuntimeError(f"no reachable grasp of a {np.ptp(points_O, axis=0)} m object in {attempts} attempts")
 
 
 def _errors(result, X_WO: np.ndarray, c_O, extent, points, sym, elapsed) -> dict:
@@ -197,14 +222,17 @@ def _errors(result, X_WO: np.ndarray, c_O, extent, points, sym, elapsed) -> dict
 
 
 def align_both(mesh_G, obs, X_WO, c_O, extent, points, sym, *, seed: int, exclude=None,
-               config: AlignConfig | None = None) -> dict:
-    """Both methods on one observation: ``{method: row}`` (a raised error is a failed row)."""
+               config: AlignConfig | None = None, grasp: GraspContact | None = None) -> dict:
+    """Both methods on one observation: ``{method: row}`` (a raised error is a failed row).
+    ``grasp`` (held objects) goes to the two-stage method only: the direct baseline has no
+    use for it."""
     out = {}
     config = config or AlignConfig()
     for method, align in METHODS:
         start = time.perf_counter()
+        extra = {"grasp": grasp} if method == "two_stage" and grasp is not None else {}
         try:
-            result = align(mesh_G, obs, config, rng=np.random.default_rng(seed), exclude_fn=exclude)
+            result = align(mesh_G, obs, config, rng=np.random.default_rng(seed), exclude_fn=exclude, **extra)
         except Exception as exc:  # a failure is a failed trial, recorded with its reason
             out[method] = {"ok": False, "mssd": np.inf, "add": np.inf, "adds": np.inf, "rot": np.inf,
                            "trans": np.inf, "rmse": np.nan, "time": time.perf_counter() - start,
@@ -215,7 +243,9 @@ def align_both(mesh_G, obs, X_WO, c_O, extent, points, sym, *, seed: int, exclud
 
 
 def run_row(library: str, grasped: bool, trials: int, seed: int, failures: list | None = None, *,
-            texture: bool = True, config: AlignConfig | None = None) -> dict:
+            texture: bool = True, config: AlignConfig | None = None, grasp: bool = True) -> dict:
+    """One Table I row. ``grasp``: held rows tell the two-stage method the gripper's pads
+    and opening (``align_two_stage(grasp=)``); False: the pad-contact prior off."""
     from drake_twin.world import build_world, load_scenario
 
     world = build_world(load_scenario(_scenario(library, grasped)))
@@ -224,13 +254,14 @@ def run_row(library: str, grasped: bool, trials: int, seed: int, failures: list 
     points = model_points(true_mesh)
     c_O = (V_O.min(0) + V_O.max(0)) / 2
     sym = symmetry_transforms(SYMMETRY[library], c_O)
+    dense_O = np.asarray(trimesh.sample.sample_surface_even(true_mesh, 20000, seed=1)[0]) if grasped else None
     results = {"two_stage": [], "direct": [], "skipped": 0, "unreachable": 0}
     for trial in range(trials):
         rng = np.random.default_rng([seed, trial, zlib.crc32(library.encode()), int(grasped)])
-        exclude = None
+        exclude, contact = None, None
         if grasped:
             try:
-                X_WO, exclude = held_pose(world, V_O, rng)
+                X_WO, exclude, contact = held_pose(world, dense_O, rng)
             except RuntimeError:  # no reachable grasp for this trial's draws: not an alignment trial
                 results["unreachable"] += 1
                 continue
@@ -247,7 +278,7 @@ def run_row(library: str, grasped: bool, trials: int, seed: int, failures: list 
         if texture:
             mesh_G = transfer_texture(mesh_G, true_mesh, c_G, extent, rng)
         rows = align_both(mesh_G, Observation(mask, rendered.view), X_WO, c_G, extent, points, sym, seed=trial,
-                          exclude=exclude, config=config)
+                          exclude=exclude, config=config, grasp=contact if grasp else None)
         for method, row in rows.items():
             results[method].append(row)
         if failures is not None and not rows["two_stage"]["ok"] and "X_est" in rows["two_stage"]:
@@ -342,6 +373,9 @@ def main(argv=None) -> int:
                         help="generated meshes textured from the true one (Hunyuan3D-Paint's stand-in) or bare")
     parser.add_argument("--config", default="{}", metavar="YAML",
                         help="AlignConfig overrides as inline YAML, e.g. '{quarter_turn_hypotheses: false}'")
+    parser.add_argument("--grasp", action=argparse.BooleanOptionalAction, default=True,
+                        help="held rows: tell the two-stage method the gripper's pads and opening (pad-contact "
+                             "prior); --no-grasp: not")
     parser.add_argument("--rows", nargs="*", default=None, metavar="NAME:free|held",
                         help="only these rows, e.g. 'foam box:free' 'mug:held' (default: all)")
     args = parser.parse_args(argv)
@@ -367,7 +401,7 @@ def main(argv=None) -> int:
             lines.append(f"| {name} | {condition} | – | skipped: '{library}' needs ../shared/data |")
             continue
         res = run_row(library, grasped, trials, args.seed, failures, texture=args.texture == "transferred",
-                      config=config)
+                      config=config, grasp=args.grasp)
         paper = "–" if paper2 is None else f"{paper2} / {paperd}"
         lines.append(table_line(f"{name} ({library}, {SYMMETRY[library]})", condition, res, paper))
         plotted.append((name, condition.split()[0], (summary(res["two_stage"])["rate"], summary(res["direct"])["rate"]),
@@ -382,6 +416,7 @@ def main(argv=None) -> int:
     text = "\n".join([
         f"Alignment benchmark (Table I with ground truth): {trials} trial(s) per rendered row, seed {args.seed}, "
         f"generated meshes {'textured' if args.texture == 'transferred' else 'untextured'}, AlignConfig {args.config}, "
+        f"held rows {'with' if args.grasp else 'without'} the grasp (pads + opening), "
         f"{time.perf_counter() - start:.0f} s, load average {load:.1f} on {os.cpu_count()} cores at the end. "
         f"Success: MSSD < {MSSD_FRACTION * 100:.0f} % of the diameter (symmetry-aware); medians over all trials; "
         f"RMSE is the method's inlier RMSE (mean). Not run: {NOT_AVAILABLE}.", "", *lines, ""])

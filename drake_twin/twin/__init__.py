@@ -27,10 +27,10 @@ __all__ += [
 
 # end-to-end twin building (drake_twin.twin.builder, .batch)
 from drake_twin.twin.batch import MaskedObject, build_twins, load_perception_masks, read_mask
-from drake_twin.twin.builder import Twin, TwinConfig, TwinError, build_twin, gripper_exclude_fn
+from drake_twin.twin.builder import Twin, TwinConfig, TwinError, build_twin, grasp_contact, gripper_exclude_fn
 
 __all__ += [
-    "Twin", "TwinConfig", "TwinError", "build_twin", "gripper_exclude_fn",
+    "Twin", "TwinConfig", "TwinError", "build_twin", "gripper_exclude_fn", "grasp_contact",
     "MaskedObject", "build_twins", "load_perception_masks", "read_mask",
 ]
 

@@ -18,6 +18,9 @@ Grasped objects: with ``robot_state`` (its ``X_WG``) the result also holds
 or, when none is given, with :func:`gripper_exclude_fn`: two finger boxes and the
 palm at ``X_WG``, sized and oriented by the robot model's pad geometry
 (``drake_twin.sim.robot.load_robot_config(robot_state.robot).pad``) when it loads.
+With the pad geometry and ``robot_state.gripper_width`` the alignment is also told the
+grasp (:class:`~drake_twin.twin.align.GraspContact`: pads at ``X_WG``, the measured
+opening) and prefers poses that touch both pads.
 Arm links other than the fingers are not excluded (pass an ``exclude_fn`` for them).
 """
 
@@ -38,7 +41,8 @@ from drake_twin.episode import CameraView, RobotState
 from drake_twin.errors import DrakeTwinError, choices
 from drake_twin.geometry import invert, make_transform, pose_to_dict
 from drake_twin.runtime.files import atomic_write_json
-from drake_twin.twin.align import AlignConfig, AlignmentResult, Observation, align_direct, align_two_stage
+from drake_twin.twin.align import (AlignConfig, AlignmentResult, GraspContact, Observation, align_direct,
+                                    align_two_stage)
 from drake_twin.twin.align.types import ExcludeFn, as_exclude_fn, boxes_exclude_fn
 from drake_twin.twin.collision import convex_collision
 from drake_twin.twin.inertia import mass_properties
@@ -46,7 +50,7 @@ from drake_twin.twin.materials import guess_material, load_materials, material_f
 from drake_twin.twin.mesh_source import MeshSourceConfig, make_mesh_source
 from drake_twin.twin.sdf import SdfModel, sanitize_name, write_sdf
 
-__all__ = ["TwinConfig", "Twin", "TwinError", "build_twin", "gripper_exclude_fn", "TWIN_FORMAT"]
+__all__ = ["TwinConfig", "Twin", "TwinError", "build_twin", "gripper_exclude_fn", "grasp_contact", "TWIN_FORMAT"]
 
 log = logging.getLogger(__name__)
 
@@ -181,6 +185,20 @@ def _robot_pad(robot_state: RobotState):
         return None
 
 
+def grasp_contact(robot_state: RobotState, pad) -> GraspContact | None:
+    """What the robot knows of its grasp, for the alignment's pad-contact prior: the pads
+    of ``pad`` (:class:`drake_twin.sim.robot.PadGeometry`) at the tool pose
+    ``robot_state.X_WG`` with the measured opening ``robot_state.gripper_width``. None
+    without a pad geometry, a pose or a width, or with a closed gripper (0 m: nothing is
+    between the pads); a negative width is a :class:`TwinError`."""
+    width = robot_state.gripper_width
+    if width is not None and not width >= 0:
+        raise TwinError(f"robot_state.gripper_width must be >= 0 m (the opening between the pads), got {width}")
+    if pad is None or robot_state.X_WG is None or not width:
+        return None
+    return GraspContact.from_tool(np.asarray(robot_state.X_WG, dtype=float), float(width), pad)
+
+
 def _check_mask(view: CameraView, mask) -> np.ndarray:
     mask = np.asarray(mask)
     h, w = view.intrinsics.height, view.intrinsics.width
@@ -273,13 +291,15 @@ def build_twin(view: CameraView, mask, label: str, config: TwinConfig | None = N
     timings: dict[str, float] = {}
     start = time.perf_counter()
     mask = _check_mask(view, mask)
-    X_WG = None
+    X_WG, grasp = None, None
     if robot_state is not None:
         if robot_state.X_WG is None:
             raise TwinError("robot_state has no X_WG: the grasped case needs the tool pose")
         X_WG = np.asarray(robot_state.X_WG, dtype=float)
+        pad = _robot_pad(robot_state)
+        grasp = grasp_contact(robot_state, pad)
         if exclude_fn is None:
-            exclude_fn = gripper_exclude_fn(X_WG, robot_state.gripper_width, config, pad=_robot_pad(robot_state))
+            exclude_fn = gripper_exclude_fn(X_WG, robot_state.gripper_width, config, pad=pad)
     exclude_fn = as_exclude_fn(exclude_fn)
     if table_height is None:
         table_height, table_normal = _table_plane(view, mask, config, rng)
@@ -300,8 +320,12 @@ def build_twin(view: CameraView, mask, label: str, config: TwinConfig | None = N
     if source.X_WO is not None:
         X_WO, scale = np.asarray(source.X_WO, dtype=float), 1.0
     else:
-        align = align_two_stage if config.align_method == "two_stage" else align_direct
-        alignment = align(mesh, Observation(mask, view, p_WP), config.align, rng=rng, exclude_fn=exclude_fn, X_WG=X_WG)
+        observation = Observation(mask, view, p_WP)
+        if config.align_method == "two_stage":
+            alignment = align_two_stage(mesh, observation, config.align, rng=rng, exclude_fn=exclude_fn, X_WG=X_WG,
+                                        grasp=grasp)
+        else:
+            alignment = align_direct(mesh, observation, config.align, rng=rng, exclude_fn=exclude_fn, X_WG=X_WG)
         X_WO, scale = alignment.X_WO, float(alignment.scale)
         mesh.apply_scale(scale)
     timings["align"] = time.perf_counter() - t

@@ -1,6 +1,7 @@
 """Alignment of a source mesh (unit scale, its own frame) to an observed partial cloud:
 the paper's two-stage method and the direct RANSAC + ICP baseline."""
 
+from drake_twin.twin.align.contact import GraspContact, contact_residual, contact_residuals
 from drake_twin.twin.align.coarse import CoarseResult, CropView, coarse_search, make_crop, score_depth
 from drake_twin.twin.align.features import DinoV2Features
 from drake_twin.twin.align.pipeline import align_direct, align_two_stage, initial_scale
@@ -16,4 +17,5 @@ __all__ = [
     "rotation_distances", "covering_radius", "CropView", "make_crop", "coarse_search", "CoarseResult",
     "score_depth", "DinoV2Features", "box_turn_seeds", "view_score", "color_agreement",
     "TextureSampler", "albedo_image", "chroma_agreement", "texture_agreement",
+    "GraspContact", "contact_residual", "contact_residuals",
 ]

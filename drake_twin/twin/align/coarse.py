@@ -19,7 +19,11 @@ silhouette-area correction (:func:`occluded_pixels`; the pre-filter does the sam
 held mug of Table I this took the coarse stage's best hypothesis within 0.15 of the
 diameter (MSSD) from 1 to 3 of 9 draws at the same render count. Colour (textured meshes)
 and DINOv2 features re-rank the ``appearance_top_k`` best. ``spin_hypotheses`` (off by
-default, :func:`_spin_search`) also turns the best hypotheses about their box axes.
+default, :func:`_spin_search`) also turns the best hypotheses about their box axes. With a
+grasp (``contact``: a held object, :mod:`~drake_twin.twin.align.contact`) the best
+hypotheses' turns about the closing axis and their box axes are first scored by the cheap
+pad-contact residual, and only the ``contact_render_k`` most contact-consistent ones are
+rendered (:func:`_contact_search`).
 """
 
 from __future__ import annotations
@@ -29,6 +33,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from drake_twin.geometry import CameraIntrinsics, invert, make_transform, rotation_from_axis_angle, transform_points
+from drake_twin.twin.align.contact import GraspContact, centre_between_pads, contact_residuals, contact_turns
 from drake_twin.twin.align.prefilter import _splat_scores_reference, splat_scores
 from drake_twin.twin.align.types import AlignConfig, ExcludeFn, Observation
 from drake_twin.twin.render import MeshRenderer
@@ -181,7 +186,8 @@ def _evaluate(renderer: MeshRenderer, crop: CropView, R_VO: np.ndarray, p_VO: np
 def coarse_search(renderer: MeshRenderer, rotations: np.ndarray, crop: CropView, scale0: float,
                   center_O: np.ndarray, radius_O: float, config: AlignConfig, *, features=None,
                   step: float | None = None, samples: tuple[np.ndarray, np.ndarray] | None = None,
-                  reference: bool = False, render_faces: int | None = COARSE_RENDER_FACES) -> CoarseResult:
+                  reference: bool = False, render_faces: int | None = COARSE_RENDER_FACES,
+                  contact: tuple[np.ndarray, GraspContact] | None = None) -> CoarseResult:
     """Best hypothesis over ``rotations (n, 3, 3)`` (``R_VO``), then a local search around
     the ``local_top_k`` best (axis perturbations of ``step``, halved ``local_iterations``
     times; ``step`` defaults to half the grid's typical spacing). ``center_O`` /
@@ -193,7 +199,9 @@ def coarse_search(renderer: MeshRenderer, rotations: np.ndarray, crop: CropView,
     every local move evaluated, every search run to the end, the full mesh rendered) that
     the fast path is tested and benchmarked against. ``render_faces``: hypotheses are
     rendered with the mesh decimated to this many triangles (None: the full mesh);
-    appearance re-ranking always renders the full mesh."""
+    appearance re-ranking always renders the full mesh. ``contact``: ``(points_O, grasp)``,
+    the unit mesh's surface points and the gripper's pads of a held object
+    (:func:`_contact_search`)."""
     full = renderer
     if not reference and render_faces is not None:
         renderer = renderer.simplified(render_faces)
@@ -230,8 +238,14 @@ def coarse_search(renderer: MeshRenderer, rotations: np.ndarray, crop: CropView,
         optima.append(best[1][:3, :3])
     if config.spin_hypotheses > 1:
         renders += _spin_search(evaluate, poses, scales, scores, center_O, step, config, optima, reference=reference)
+    if contact is not None and config.contact_turns > 1:
+        renders += _contact_search(evaluate, poses, scales, scores, center_O, step, config, optima, contact,
+                                   crop.X_WV, reference=reference)
     scores = np.asarray(scores)
     order = np.argsort(-scores)
+    if contact is not None and config.contact_weight > 0:
+        order = np.argsort(-(scores - _contact_penalty(poses, scales, scores, contact, crop.X_WV, config)),
+                           kind="stable")
     if features is not None or (full.textured and config.color_weight > 0):
         order = _appearance_rerank(full, crop, order[: config.appearance_top_k], poses, scales, scores,
                                    radius_O, config, features)
@@ -281,6 +295,80 @@ def _spin_search(evaluate, poses: list, scales: list, scores: list, center_O: np
                 scores.append(score)
     new = first + np.argsort(-np.asarray(scores[first:]))[: config.spin_local_top_k]
     for i in new:
+        if not np.isfinite(scores[i]):
+            continue
+        best, n = _local_search(evaluate, (scores[i], poses[i], scales[i]), center_O, step, config.local_iterations,
+                                [] if reference else optima, reference=reference)
+        renders += n
+        scores[i], poses[i], scales[i] = best
+        optima.append(best[1][:3, :3])
+    return renders
+
+
+def _distinct_best(poses: list, scores: list, k: int, separation: float) -> list[int]:
+    """Indices of the ``k`` best finite-score poses, pairwise more than ``separation`` apart."""
+    bases: list[int] = []
+    for i in np.argsort(-np.asarray(scores)):
+        if not np.isfinite(scores[i]) or len(bases) == k:
+            break
+        if all(_angle(poses[i][:3, :3], poses[j][:3, :3]) > separation for j in bases):
+            bases.append(int(i))
+    return bases
+
+
+def _contact_penalty(poses: list, scales: list, scores: np.ndarray, contact: tuple, X_WV: np.ndarray,
+                     config: AlignConfig) -> np.ndarray:
+    """``contact_weight`` x the pad-contact residual / opening of every rendered hypothesis
+    once centred between the pads (a coarse translation is only the visible centroid's, so
+    the width mismatch counts, not the offset); 0 for the unrendered (score -inf) ones."""
+    points_O, grasp = contact
+    penalty = np.zeros(len(poses))
+    seen = np.flatnonzero(np.isfinite(scores))
+    if len(seen):
+        X_WO = X_WV[None] @ np.stack([poses[i] for i in seen])
+        s = np.asarray([scales[i] for i in seen])
+        residual = contact_residuals(points_O, centre_between_pads(points_O, X_WO, s, grasp), s, grasp)
+        penalty[seen] = config.contact_weight * residual / grasp.width
+    return penalty
+
+
+def _contact_search(evaluate, poses: list, scales: list, scores: list, center_O: np.ndarray, step: float,
+                    config: AlignConfig, optima: list, contact: tuple, X_WV: np.ndarray, *,
+                    reference: bool = False) -> int:
+    """Contact hypotheses of a held object (appended in place, as :func:`_spin_search`):
+    the ``spin_top_k`` best distinct hypotheses turned by ``2 pi k / contact_turns`` about
+    the closing axis and about each box axis (:func:`~drake_twin.twin.align.contact.contact_turns`),
+    each pushed midway between the pads along the closing axis, as closing fingers would;
+    then, before any rendering, the pad-contact residual of every copy
+    (:func:`~drake_twin.twin.align.contact.contact_residuals`, surface points only). Only the
+    ``contact_render_k`` copies with the lowest residual, and below ``contact_tolerance``
+    times the opening, are rendered (with the usual corrections); a local search climbs from
+    the ``contact_local_top_k`` best of those. A mug whose handle is hidden behind its body or
+    the arm shows a near-axisymmetric body: the grid's best is a wrong turn about the body's
+    axis; the pads still pin the handle's side (the truth spans the opening, wrong turns
+    73-119 mm of a 94 mm one). Returns the renders spent."""
+    points_O, grasp = contact
+    X_VW = invert(X_WV)
+    turned, turned_s = [], []
+    for i in _distinct_best(poses, scores, config.spin_top_k, config.hypothesis_separation):
+        copies = contact_turns(X_WV @ poses[i], center_O, scales[i], grasp, config.contact_turns)
+        turned.append(centre_between_pads(points_O, copies, scales[i], grasp))
+        turned_s += [scales[i]] * len(copies)
+    if not turned:
+        return 0
+    X_WO, s = np.concatenate(turned), np.asarray(turned_s)
+    residual = contact_residuals(points_O, X_WO, s, grasp)
+    order = np.argsort(residual, kind="stable")
+    chosen = [j for j in order if residual[j] <= config.contact_tolerance * grasp.width][: config.contact_render_k]
+    renders, first = 0, len(poses)
+    for j in chosen:
+        X_VO = X_VW @ X_WO[j]
+        score, X, s_j, n = evaluate(X_VO[:3, :3], X_VO[:3, 3], float(s[j]), config.coarse_corrections)
+        renders += n
+        poses.append(X)
+        scales.append(s_j)
+        scores.append(score)
+    for i in first + np.argsort(-np.asarray(scores[first:]))[: config.contact_local_top_k]:
         if not np.isfinite(scores[i]):
             continue
         best, n = _local_search(evaluate, (scores[i], poses[i], scales[i]), center_O, step, config.local_iterations,

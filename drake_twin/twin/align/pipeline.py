@@ -5,7 +5,8 @@
   ICP from the model-side partial cloud (rendered at the coarse pose) to the observed one,
   from the best coarse hypotheses and the best one's box turns; the pose is the refined
   start with the best visibility-aware re-rendered score (+ colour, textured meshes:
-  :mod:`~drake_twin.twin.align.select`).
+  :mod:`~drake_twin.twin.align.select`); for a held object (``grasp``) minus the weighted
+  pad-contact residual (:mod:`~drake_twin.twin.align.contact`).
 * :func:`align_direct` — the baseline: FPFH + RANSAC + ICP of the whole mesh, sampled
   at the bounding-box scale, straight onto the observed cloud.
 """
@@ -20,6 +21,7 @@ import numpy as np
 import trimesh
 
 from drake_twin.geometry import invert, make_transform, transform_points
+from drake_twin.twin.align.contact import GraspContact, contact_residuals
 from drake_twin.twin.align.coarse import (CropView, coarse_search, crop_points, make_crop, occluded_pixels,
                                          score_depth)
 from drake_twin.twin.align.prefilter import surface_samples
@@ -94,6 +96,17 @@ def _selection_score(renderer: MeshRenderer, crop, X_WO: np.ndarray, scale: floa
     return float(score)
 
 
+def _contact_penalty(refined: list, points_O: np.ndarray | None, grasp: GraspContact | None,
+                     config: AlignConfig) -> np.ndarray:
+    """Selection penalty of each refined ``(X_WO, scale, score)``: ``contact_weight`` times
+    its pad-contact residual over the opening (zeros without a grasp)."""
+    if grasp is None or not refined or config.contact_weight == 0:
+        return np.zeros(len(refined))
+    X = np.asarray([r[0] for r in refined])
+    residual = contact_residuals(points_O, X, np.asarray([r[1] for r in refined]), grasp)
+    return config.contact_weight * residual / grasp.width
+
+
 def _refine(renderer: MeshRenderer, crop_hi, p_WP: np.ndarray, X_WO: np.ndarray, scale: float, radius_O: float,
             voxel: float, config: AlignConfig, rng: np.random.Generator, *,
             ransac: bool = True) -> tuple[np.ndarray, float, float]:
@@ -126,7 +139,8 @@ def _refine(renderer: MeshRenderer, crop_hi, p_WP: np.ndarray, X_WO: np.ndarray,
 
 def align_two_stage(mesh: trimesh.Trimesh, observation: Observation, config: AlignConfig | None = None, *,
                     rng: np.random.Generator, exclude_fn=None, X_WG: np.ndarray | None = None,
-                    renderer: MeshRenderer | None = None, features=None) -> AlignmentResult:
+                    renderer: MeshRenderer | None = None, features=None,
+                    grasp: GraspContact | None = None) -> AlignmentResult:
     """Align ``mesh`` (its own frame, any scale) to ``observation``.
 
     exclude_fn : callable ``p_WP (N, 3) -> (N,) bool`` (True = robot) or a list of
@@ -134,6 +148,10 @@ def align_two_stage(mesh: trimesh.Trimesh, observation: Observation, config: Ali
     X_WG : gripper pose; when given the result also holds ``X_GO``.
     renderer / features : reuse a :class:`MeshRenderer` of this mesh or a features
         adapter; by default built here (DINOv2 only when ``config.features`` says so).
+    grasp : the gripper's pads and measured opening when the object is held
+        (:class:`~drake_twin.twin.align.contact.GraspContact`): contact-consistent turns of
+        the best coarse hypotheses are rendered too, and the selection prefers poses that
+        touch both pads.
     """
     config = config or AlignConfig()
     timings: dict[str, float] = {}
@@ -155,8 +173,11 @@ def align_two_stage(mesh: trimesh.Trimesh, observation: Observation, config: Ali
     crop = make_crop(obs, p_WP, config.render_size, config.crop_margin, exclude_fn)
     rotations = super_fibonacci_rotations(config.num_rotations)
     samples = surface_samples(mesh, config.prefilter_points, rng) if config.prefilter_top_k > 0 else None
+    contact_points = None
+    if grasp is not None:
+        contact_points = samples[0] if samples is not None else surface_samples(mesh, config.prefilter_points, rng)[0]
     coarse = coarse_search(renderer, rotations, crop, scale0, center_O, radius_O, config, features=features,
-                           samples=samples)
+                           samples=samples, contact=None if grasp is None else (contact_points, grasp))
     timings["coarse"] = time.perf_counter() - t
     _LOG.info("coarse: %d hypotheses, %d renders, score %.3f, scale %.4f in %.2f s", len(rotations), coarse.renders,
               coarse.score, coarse.scale, timings["coarse"])
@@ -171,7 +192,8 @@ def align_two_stage(mesh: trimesh.Trimesh, observation: Observation, config: Ali
     starts = [(X, s, True) for X, s, _ in coarse.candidates or [(coarse.X_WO, coarse.scale, coarse.score)]]
     if config.flip_hypotheses:  # ICP only from the turned copies
         starts += [(X, coarse.scale, False) for X in box_turn_seeds(coarse.X_WO, coarse.scale, center_O,
-                                                                    quarter=config.quarter_turn_hypotheses)]
+                                                                    quarter=config.quarter_turn_hypotheses,
+                                                                    steps=config.turn_steps)]
     # One bbox-scale + registration round from every start, then the remaining rounds
     # only from the refine_keep best by the selection score (most turned copies are
     # plainly wrong after one round; refining them further would only cost time).
@@ -188,7 +210,8 @@ def align_two_stage(mesh: trimesh.Trimesh, observation: Observation, config: Ali
         refined.append((X, s, _selection_score(renderer, crop_hi, X, s, radius_O, config, sampler)))
     if config.refine_rounds > 1:
         more_rounds = dataclasses.replace(config, refine_rounds=config.refine_rounds - 1)
-        kept = sorted(range(len(refined)), key=lambda i: -refined[i][2])[: config.refine_keep]
+        penalty = _contact_penalty(refined, contact_points, grasp, config)
+        kept = sorted(range(len(refined)), key=lambda i: penalty[i] - refined[i][2])[: config.refine_keep]
         for i in kept:
             try:
                 X, s, _ = _refine(renderer, crop_hi, p_WP, *refined[i][:2], radius_O, voxel, more_rounds, rng,
@@ -198,6 +221,8 @@ def align_two_stage(mesh: trimesh.Trimesh, observation: Observation, config: Ali
             refined[i] = (X, s, _selection_score(renderer, crop_hi, X, s, radius_O, config, sampler))
     if not refined:
         raise AlignmentError(failures[0])
+    penalty = _contact_penalty(refined, contact_points, grasp, config)
+    refined = [(X, s, score - p) for (X, s, score), p in zip(refined, penalty)]
     X_WO, scale, _ = max(refined, key=lambda r: r[2])
     _LOG.info("refine: %d hypotheses, re-rendered scores %s", len(refined), [round(r[2], 3) for r in refined])
     p_model, _ = _model_partial(renderer, crop_hi, X_WO, scale, radius_O)

@@ -64,6 +64,7 @@ class AlignConfig:
     hypothesis_separation: float = 0.5236      # rad (30 deg): refined hypotheses differ at least this much
     flip_hypotheses: bool = True               # also refine the best one turned 180 deg about each box axis (ICP)
     quarter_turn_hypotheses: bool = True       # ... and turned +-90 deg about each box axis (ICP)
+    turn_steps: int = 4                        # ... those turns: the multiples of 360/turn_steps deg (4: +-90)
     refine_keep: int = 3                       # starts refined past the first round (best by selection score)
     free_space_weight: float = 0.5             # selection: - w_v (rendered pixels in front of an observed surface)
     selection_color_weight: float = 1.0        # selection: + w (colour correlation, select.py), textured meshes only
@@ -75,6 +76,14 @@ class AlignConfig:
     spin_hypotheses: int = 0                   # coarse: best hypotheses also turned 360/n deg steps about each box axis; 0 = off
     spin_top_k: int = 2                        # ... that many best distinct hypotheses are turned
     spin_local_top_k: int = 2                  # ... local search from that many best turned copies
+    # held objects (align_two_stage(grasp=), contact.py): the spin_top_k best hypotheses turned in
+    # 360/n deg steps about the closing axis and the box axes; only the contact_render_k with the
+    # lowest pad-contact residual (and <= contact_tolerance x the opening) are rendered; 0/1 = off
+    contact_turns: int = 12
+    contact_render_k: int = 8
+    contact_local_top_k: int = 1               # ... local search from that many best rendered ones
+    contact_tolerance: float = 0.15
+    contact_weight: float = 5.0                # selection: - w (pad-contact residual / opening), held objects only
 
     def __post_init__(self):
         if self.num_rotations < 1:
@@ -96,6 +105,8 @@ class AlignConfig:
         if self.free_space_weight < 0 or self.selection_color_weight < 0:
             raise ValueError(f"free_space_weight and selection_color_weight must be >= 0, got "
                              f"{self.free_space_weight}, {self.selection_color_weight}")
+        if self.turn_steps < 2:
+            raise ValueError(f"turn_steps must be >= 2 (box-turn seeds every 360/turn_steps deg), got {self.turn_steps}")
         if self.selection_color_source not in ("texture", "render"):
             raise ValueError(f"selection_color_source must be 'texture' or 'render', "
                              f"got {self.selection_color_source!r}")
@@ -104,6 +115,11 @@ class AlignConfig:
         if self.spin_hypotheses == 1 or self.spin_hypotheses < 0 or self.spin_top_k < 1 or self.spin_local_top_k < 0:
             raise ValueError(f"spin_hypotheses must be 0 (off) or >= 2 turns, spin_top_k >= 1 and spin_local_top_k >= 0, "
                              f"got {self.spin_hypotheses}, {self.spin_top_k}, {self.spin_local_top_k}")
+        if min(self.contact_turns, self.contact_render_k, self.contact_local_top_k, self.contact_tolerance,
+               self.contact_weight) < 0:
+            raise ValueError(f"contact_turns, contact_render_k, contact_local_top_k, contact_tolerance and contact_weight "
+                             f"must be >= 0, got {self.contact_turns}, {self.contact_render_k}, "
+                             f"{self.contact_local_top_k}, {self.contact_tolerance}, {self.contact_weight}")
         if self.refine_rounds < 1 or self.ransac_iterations < 1 or self.icp_iterations < 1:
             raise ValueError("refine_rounds, ransac_iterations and icp_iterations must be >= 1")
 

@@ -1,0 +1,139 @@
+"""Grasp-contact prior for held objects: a held object touches both finger pads.
+
+What a real robot knows of its grasp: the tool pose, the measured gripper opening and
+its model's pad geometry (:class:`drake_twin.sim.robot.PadGeometry`). From them
+:class:`GraspContact` holds the pad frame P in the world (origin midway between the pad
+faces, +y the closing axis, +z the approach axis, as ``PadGeometry.X_TG``), the opening
+and the pad size. A pose of the object is consistent with the grasp when, inside the
+pads' footprint (``|x| <= across / 2``, ``|z| <= depth / 2`` in P), its surface reaches
+exactly to both pad faces ``y = +-width / 2``: :func:`contact_residual` is the summed
+distance of the two faces from the object's extreme footprint points — zero when it
+touches both, the gap where it misses a pad, the depth where it would penetrate one.
+A wrong pose of a mug (handle turned behind the body) spans 73-119 mm along the closing
+axis or sits 7 mm off-centre in a 94 mm opening. No rendering: surface samples of the
+model (:func:`~drake_twin.twin.align.prefilter.surface_samples`) moved by the pose.
+
+Used by the two-stage alignment (``align_two_stage(..., grasp=)``): contact-consistent
+turns of the best coarse hypotheses are rendered (:func:`contact_hypotheses`, coarse
+stage) and the residual is a term of the refined selection (``AlignConfig.contact_weight``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from drake_twin.geometry import invert, rotation_from_axis_angle
+from drake_twin.twin.align.types import AlignmentError
+
+__all__ = ["GraspContact", "contact_residual", "contact_residuals", "centre_between_pads", "contact_turns"]
+
+
+@dataclass(frozen=True)
+class GraspContact:
+    """The gripper's pads at a grasp. ``X_WP`` (4, 4): pad frame in the world (+y closing,
+    +z approach, origin midway between the pad faces); ``width``: the measured opening
+    between the pad faces (m); ``pad_size``: (across x, thickness y, depth z) of one pad (m)."""
+
+    X_WP: np.ndarray
+    width: float
+    pad_size: tuple[float, float, float]
+
+    def __post_init__(self):
+        X = np.asarray(self.X_WP, dtype=float)
+        if X.shape != (4, 4) or not np.all(np.isfinite(X)):
+            raise AlignmentError(f"GraspContact.X_WP must be a finite (4, 4) pose, got shape {X.shape}")
+        if not np.allclose(X[:3, :3].T @ X[:3, :3], np.eye(3), atol=1e-6):
+            raise AlignmentError("GraspContact.X_WP's rotation is not orthonormal")
+        if not (np.isfinite(self.width) and self.width > 0):
+            raise AlignmentError(f"GraspContact.width (the gripper opening) must be > 0 m, got {self.width}")
+        size = np.asarray(self.pad_size, dtype=float).reshape(-1)
+        if size.shape != (3,) or not np.all(size > 0):
+            raise AlignmentError(f"GraspContact.pad_size must be 3 positive lengths (across, thickness, depth) in m, "
+                                 f"got {self.pad_size}")
+        object.__setattr__(self, "X_WP", X)
+        object.__setattr__(self, "width", float(self.width))
+        object.__setattr__(self, "pad_size", tuple(float(v) for v in size))
+
+    @classmethod
+    def from_tool(cls, X_WT: np.ndarray, width: float, pad) -> "GraspContact":
+        """From the tool pose ``X_WT``, the measured opening and a robot's
+        :class:`~drake_twin.sim.robot.PadGeometry`."""
+        return cls(np.asarray(X_WT, dtype=float) @ pad.X_TG(), width, (pad.width, pad.thickness, pad.depth))
+
+
+def _pad_coordinates(points_O: np.ndarray, X_WO: np.ndarray, scale, grasp: GraspContact) -> np.ndarray:
+    """``(n, N, 3)`` points in P for ``X_WO (n, 4, 4)`` and ``scale (n,)``."""
+    X_PO = invert(grasp.X_WP)[None] @ X_WO
+    return np.einsum("nij,pj->npi", X_PO[:, :3, :3] * np.asarray(scale, dtype=float)[:, None, None],
+                     points_O) + X_PO[:, None, :3, 3]
+
+
+def _extremes(p_P: np.ndarray, grasp: GraspContact) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per pose: lowest and highest y of the points inside the pads' footprint, and
+    whether any point is there."""
+    across, _, depth = grasp.pad_size
+    inside = (np.abs(p_P[..., 0]) <= across / 2) & (np.abs(p_P[..., 2]) <= depth / 2)
+    y = p_P[..., 1]
+    lo = np.where(inside, y, np.inf).min(axis=1)
+    hi = np.where(inside, y, -np.inf).max(axis=1)
+    return lo, hi, inside.any(axis=1)
+
+
+def contact_residuals(points_O: np.ndarray, X_WO: np.ndarray, scale, grasp: GraspContact) -> np.ndarray:
+    """:func:`contact_residual` of many poses at once: ``X_WO (n, 4, 4)``, ``scale`` scalar
+    or ``(n,)``; returns ``(n,)`` metres."""
+    X_WO = np.asarray(X_WO, dtype=float).reshape(-1, 4, 4)
+    scale = np.broadcast_to(np.asarray(scale, dtype=float), (len(X_WO),))
+    lo, hi, any_inside = _extremes(_pad_coordinates(np.asarray(points_O, dtype=float), X_WO, scale, grasp), grasp)
+    half = grasp.width / 2
+    residual = np.abs(half - hi) + np.abs(half + lo)
+    return np.where(any_inside, residual, grasp.width)  # nothing between the pads: both faces miss by width / 2
+
+
+def contact_residual(points_O: np.ndarray, X_WO: np.ndarray, scale: float, grasp: GraspContact) -> float:
+    """How far the model's surface points ``points_O (N, 3)`` (its own frame, unit scale),
+    posed at ``p_W = X_WO (scale p_O)``, are from touching both pads of ``grasp`` (m):
+    ``|w/2 - max y| + |w/2 + min y|`` over the points inside the pads' footprint (y along
+    the closing axis in the pad frame). 0: touches both faces; a gap, an off-centre object
+    or a point inside a pad all add their distance; nothing between the pads: ``width``."""
+    return float(contact_residuals(points_O, X_WO, scale, grasp)[0])
+
+
+def centre_between_pads(points_O: np.ndarray, X_WO: np.ndarray, scale, grasp: GraspContact) -> np.ndarray:
+    """``X_WO (n, 4, 4)`` moved along the closing axis so the footprint points sit midway
+    between the pads, as closing fingers push a held object (the footprint does not change
+    under that move, so the residual becomes ``|width - extent|``). Poses with nothing
+    between the pads are returned unchanged."""
+    X_WO = np.asarray(X_WO, dtype=float).reshape(-1, 4, 4).copy()
+    scale = np.broadcast_to(np.asarray(scale, dtype=float), (len(X_WO),))
+    lo, hi, any_inside = _extremes(_pad_coordinates(np.asarray(points_O, dtype=float), X_WO, scale, grasp), grasp)
+    shift = np.where(any_inside, -(lo + hi) / 2, 0.0)
+    X_WO[:, :3, 3] += shift[:, None] * grasp.X_WP[:3, 1][None]
+    return X_WO
+
+
+def contact_turns(X_WO: np.ndarray, center_O: np.ndarray, scale: float, grasp: GraspContact, steps: int) -> np.ndarray:
+    """Turns of one pose that a held object could take: ``steps - 1`` turns by ``2 pi k /
+    steps`` about the closing axis (through the pad frame's origin: the object turns
+    between the pads) and about each of the object's box axes (through its box centre
+    ``center_O``, unit-scale model frame). ``(4 * (steps - 1), 4, 4)`` poses."""
+    X_WO = np.asarray(X_WO, dtype=float)
+    out = []
+    angles = 2.0 * np.pi * np.arange(1, steps) / steps
+    y_W, p_WP = grasp.X_WP[:3, 1], grasp.X_WP[:3, 3]
+    for a in angles:
+        R = rotation_from_axis_angle(y_W, a)
+        X = np.eye(4)
+        X[:3, :3] = R @ X_WO[:3, :3]
+        X[:3, 3] = p_WP + R @ (X_WO[:3, 3] - p_WP)
+        out.append(X)
+    c_W = X_WO[:3, :3] @ (scale * np.asarray(center_O, dtype=float)) + X_WO[:3, 3]
+    for axis in np.eye(3):
+        for a in angles:
+            X = np.eye(4)
+            X[:3, :3] = X_WO[:3, :3] @ rotation_from_axis_angle(axis, a)
+            X[:3, 3] = c_W - X[:3, :3] @ (scale * np.asarray(center_O, dtype=float))
+            out.append(X)
+    return np.asarray(out)

@@ -1,0 +1,157 @@
+"""The grasp-contact prior of held objects (drake_twin/twin/align/contact.py), its use in the
+coarse stage (coarse._contact_search) and the builder's hand-over of the grasp.
+
+A synthetic 60 x 40 x 80 mm box between pads 60 mm apart: its faces lie exactly on the pad
+faces, and area samples lie on those faces, so a right pose has residual 0 to float error
+(1e-9 m), and every wrong one has a residual known in closed form.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+
+from drake_twin.episode import RobotState
+from drake_twin.geometry import make_transform, rotation_from_axis_angle, rotation_from_rpy
+from drake_twin.sim.robot import PadGeometry
+from drake_twin.twin import TwinError, grasp_contact
+from drake_twin.twin.align import AlignConfig, AlignmentError, GraspContact, contact_residual, contact_residuals
+from drake_twin.twin.align.coarse import _contact_search
+from drake_twin.twin.align.contact import centre_between_pads, contact_turns
+
+FLOAT_TOL = 1e-9  # m: the face samples lie on the pad faces up to float rounding
+PAD = PadGeometry(depth=0.044, width=0.024, thickness=0.016, closing_axis_in_tool=(1.0, 0.0, 0.0))
+
+
+@pytest.fixture(scope="module")
+def box():
+    """Unit-scale box samples (the model frame O at the box centre) and a grasp whose pads
+    touch its two 60 mm-apart faces: O's x along the closing axis."""
+    mesh = trimesh.creation.box((0.06, 0.04, 0.08))
+    points, _ = trimesh.sample.sample_surface(mesh, 20000, seed=0)
+    X_WT = make_transform(rotation_from_rpy([0.4, -0.2, 1.0]), [0.3, 0.1, 0.2])
+    grasp = GraspContact.from_tool(X_WT, 0.06, PAD)
+    R_PO = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])  # O's x = P's y (closing)
+    X_WO = grasp.X_WP @ make_transform(R_PO, [0.0, 0.0, 0.01])
+    return np.asarray(points), grasp, X_WO
+
+
+def test_right_pose_touches_both_pads(box):
+    points, grasp, X_WO = box
+    assert contact_residual(points, X_WO, 1.0, grasp) == pytest.approx(0.0, abs=FLOAT_TOL)
+
+
+def test_turns_about_the_closing_axis_keep_contact(box):
+    points, grasp, X_WO = box
+    # the object may turn about the line between the pads and still touch both
+    R = rotation_from_axis_angle(grasp.X_WP[:3, 1], 0.7)
+    X = X_WO.copy()
+    X[:3, :3] = R @ X_WO[:3, :3]
+    X[:3, 3] = grasp.X_WP[:3, 3] + R @ (X_WO[:3, 3] - grasp.X_WP[:3, 3])
+    assert contact_residual(points, X, 1.0, grasp) == pytest.approx(0.0, abs=FLOAT_TOL)
+
+
+def test_wrong_poses_cost_their_distance(box):
+    points, grasp, X_WO = box
+    # a quarter turn about the approach axis: the 40 mm side between 60 mm-apart pads, 10 mm gap each side
+    turned = X_WO @ make_transform(rotation_from_axis_angle([0, 0, 1], np.pi / 2))
+    assert contact_residual(points, turned, 1.0, grasp) == pytest.approx(0.020, abs=FLOAT_TOL)
+    # 5 mm off-centre along the closing axis: 5 mm into one pad, 5 mm short of the other
+    shifted = make_transform(None, 0.005 * grasp.X_WP[:3, 1]) @ X_WO
+    assert contact_residual(points, shifted, 1.0, grasp) == pytest.approx(0.010, abs=FLOAT_TOL)
+    # 10 % too large: 3 mm into each pad
+    assert contact_residual(points, X_WO, 1.1, grasp) == pytest.approx(0.006, abs=FLOAT_TOL)
+    # pulled 20 cm out of the gripper along the approach axis: nothing between the pads
+    away = make_transform(None, 0.2 * grasp.X_WP[:3, 2]) @ X_WO
+    assert contact_residual(points, away, 1.0, grasp) == pytest.approx(grasp.width, abs=FLOAT_TOL)
+
+
+def test_batch_matches_single_and_centring_removes_the_offset(box):
+    points, grasp, X_WO = box
+    poses = np.stack([make_transform(None, d * grasp.X_WP[:3, 1]) @ X_WO for d in (-0.004, 0.0, 0.007)])
+    single = [contact_residual(points, X, 1.0, grasp) for X in poses]
+    np.testing.assert_allclose(contact_residuals(points, poses, 1.0, grasp), single, atol=FLOAT_TOL)  # same arithmetic
+    centred = centre_between_pads(points, poses, 1.0, grasp)
+    np.testing.assert_allclose(contact_residuals(points, centred, 1.0, grasp), 0.0, atol=FLOAT_TOL)
+    np.testing.assert_allclose(centred[:, :3, 3], np.broadcast_to(X_WO[:3, 3], (3, 3)), atol=FLOAT_TOL)
+
+
+def test_contact_turns_contain_the_consistent_ones(box):
+    points, grasp, X_WO = box
+    turns = contact_turns(X_WO, np.zeros(3), 1.0, grasp, 4)
+    assert turns.shape == (12, 4, 4)  # 3 turns about the closing axis + 3 about each of 3 box axes
+    residual = contact_residuals(points, turns, 1.0, grasp)
+    # about the closing axis (first 3) and O's x (= closing) the box stays between the pads;
+    # a quarter turn about O's y or z puts the 40 or 80 mm side there (10 mm gap / 10 mm into each pad)
+    np.testing.assert_allclose(residual[:6], 0.0, atol=FLOAT_TOL)
+    np.testing.assert_allclose(residual[[6, 8, 9, 11]], 0.020, atol=FLOAT_TOL)
+
+
+def test_contact_search_renders_only_consistent_turns(box):
+    points, grasp, X_WO = box
+    X_WV = np.eye(4)
+    rendered = []
+
+    def evaluate(R_VO, p_VO, s, corrections):  # a stand-in renderer: records, scores by nothing
+        rendered.append(make_transform(R_VO, p_VO))
+        return 0.5, make_transform(R_VO, p_VO), s, 1
+
+    config = AlignConfig(contact_turns=4, contact_render_k=5, contact_tolerance=0.1, spin_top_k=1,
+                         contact_local_top_k=0)
+    poses, scales, scores = [X_WO.copy()], [1.0], [0.9]
+    renders = _contact_search(evaluate, poses, scales, scores, np.zeros(3), 0.1, config, [], (points, grasp), X_WV)
+    # 12 turned copies; 6 touch both pads (residual 0), the other 6 miss by 20 mm > 0.1 x 60 mm
+    assert renders == 5 and len(poses) == 6  # capped at contact_render_k
+    np.testing.assert_allclose(contact_residuals(points, np.stack(rendered), 1.0, grasp), 0.0, atol=FLOAT_TOL)
+
+
+def test_bad_grasp_inputs_name_the_problem():
+    with pytest.raises(AlignmentError, match="width.*> 0"):
+        GraspContact(np.eye(4), -0.01, (0.02, 0.01, 0.04))
+    with pytest.raises(AlignmentError, match="pad_size"):
+        GraspContact(np.eye(4), 0.05, (0.02, 0.0, 0.04))
+    with pytest.raises(AlignmentError, match="orthonormal"):
+        GraspContact(np.diag([2.0, 1.0, 1.0, 1.0]), 0.05, (0.02, 0.01, 0.04))
+    with pytest.raises(ValueError, match="contact_turns"):
+        AlignConfig(contact_turns=-1)
+
+
+def test_builder_hands_over_the_grasp():
+    X_WG = make_transform(rotation_from_rpy([np.pi, 0.0, 0.4]), [0.3, 0.0, 0.2])
+    grasp = grasp_contact(RobotState(q={}, X_WG=X_WG, gripper_width=0.05), PAD)
+    np.testing.assert_allclose(grasp.X_WP, X_WG @ PAD.X_TG(), atol=1e-15)  # one product: float error only
+    assert grasp.width == 0.05 and grasp.pad_size == (PAD.width, PAD.thickness, PAD.depth)
+    assert grasp_contact(RobotState(q={}, X_WG=X_WG, gripper_width=0.0), PAD) is None  # closed: nothing held
+    assert grasp_contact(RobotState(q={}, X_WG=X_WG, gripper_width=0.05), None) is None  # no pad model
+    with pytest.raises(TwinError, match="gripper_width must be >= 0"):
+        grasp_contact(RobotState(q={}, X_WG=X_WG, gripper_width=-0.01), PAD)
+
+
+def test_benchmark_held_pose_touches_both_pads():
+    """benchmarks/alignment.py's held_pose is a physical grasp: the fingers close until both
+    pads touch the object inside their footprint, so the true pose's residual is the 2 mm
+    the measured (commanded) opening exceeds the contact width, and no point is in a finger."""
+    import importlib.util
+    import pathlib
+
+    from drake_twin.world import build_world, load_scenario
+
+    path = pathlib.Path(__file__).resolve().parents[1] / "benchmarks" / "alignment.py"
+    spec = importlib.util.spec_from_file_location("alignment_benchmark_contact", path)
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    world = build_world(load_scenario(bench._scenario("blue_cup", True)))
+    mesh = trimesh.load(world.objects["target"].visual_mesh, force="mesh")
+    points = np.asarray(trimesh.sample.sample_surface_even(mesh, 20000, seed=1)[0])
+    X_WO, exclude, grasp = bench.held_pose(world, points, np.random.default_rng(0))
+    # the same samples placed the grasp: 1 mm gap per pad exactly, up to float error
+    assert contact_residual(points, X_WO, 1.0, grasp) == pytest.approx(0.002, abs=FLOAT_TOL)
+    from drake_twin.twin.builder import TwinConfig, gripper_exclude_fn
+
+    pad = world.robot_config.pad
+    X_WT = grasp.X_WP @ np.linalg.inv(pad.X_TG())
+    # the finger and palm boxes without the 4 mm margin, the fingers 1 um apart from the contact
+    # (the contact points lie exactly on the pad faces, a box's closed boundary)
+    boxes = gripper_exclude_fn(X_WT, grasp.width - 0.002 + 2e-6, TwinConfig(gripper_margin=0.0), pad=pad)
+    assert not boxes(points @ X_WO[:3, :3].T + X_WO[:3, 3]).any()
