@@ -12,8 +12,8 @@ from drake_twin.geometry import CameraIntrinsics, look_at
 from drake_twin.paths import data_dir
 from drake_twin.perception.cloud import Cloud, PerceptionError, world_cloud
 from drake_twin.perception.descriptors import COLOUR_NAMES, describe_object, name_colour
-from drake_twin.perception.refine import (ImageWarp, estimate_image_shift, estimate_image_warp, fill_enclosed,
-                                         flat_dark_masks, grabcut_refine, shift_mask)
+from drake_twin.perception.refine import (ImageWarp, dropped_blobs, estimate_image_shift, estimate_image_warp,
+                                         fill_enclosed, flat_dark_masks, grabcut_refine, shift_mask)
 from drake_twin.perception.segment import SegmenterConfig, cluster_points, fit_table_plane, segment_scene
 
 # ---------------------------------------------------------------- ray casting
@@ -402,6 +402,34 @@ def test_grabcut_that_disagrees_with_the_depth_mask_is_not_taken():
     assert np.array_equal(kept, depth_mask)
 
 
+def test_dark_blobs_grabcut_drops_stay_in_the_mask():
+    import cv2
+
+    # a red toy (40 x 40 px) with a black tyre (20 x 20) under it and a grey part (20 x 20)
+    # beside it; the depth mask covers all three and a 3 px rim of table; GrabCut kept the red
+    color = np.full((120, 160, 3), (140, 100, 60), np.uint8)  # wood-like
+    color[30:70, 40:80] = (210, 40, 40)
+    color[70:90, 45:65] = (15, 15, 20)  # the tyre: brightest channel 20 < 50
+    color[40:60, 80:100] = (120, 120, 120)  # the grey part: not dark
+    kept = np.zeros((120, 160), bool)
+    kept[30:70, 40:80] = True
+    tyre = np.zeros_like(kept)
+    tyre[70:90, 45:65] = True
+    depth_mask = kept | tyre
+    depth_mask[40:60, 80:100] = True
+    depth_mask = cv2.dilate(depth_mask.astype(np.uint8), np.ones((7, 7), np.uint8)) > 0
+    back = dropped_blobs(color, depth_mask, kept, min_px=200, dark_value=50)
+    # the tyre comes back (the 7 px opening takes off its corners, the dilation back to the
+    # dropped pixels restores all but a few), with at most some rim next to it (within 6 px:
+    # where the rims of toy and tyre meet, the opening keeps a little more): the grey part
+    # is not dark, and the rim elsewhere is thinner than the opening
+    assert back[tyre].mean() > 0.97, back[tyre].mean()
+    near_tyre = cv2.dilate(tyre.astype(np.uint8), np.ones((13, 13), np.uint8)) > 0
+    assert not (back & ~near_tyre).any(), np.argwhere(back & ~near_tyre)[:5]
+    # the tyre's blob (400 px, with its rim ~ 470) is too small at min_px 600
+    assert not dropped_blobs(color, depth_mask, kept, min_px=600, dark_value=50).any()
+
+
 # ---------------------------------------------------------------- bad input
 
 
@@ -422,8 +450,10 @@ def test_bad_inputs_raise_clear_errors():
         load_config(SegmenterConfig, "colour_split_delta: -1")
     with pytest.raises(ConfigError, match="colour_split_crease"):
         load_config(SegmenterConfig, "colour_split_crease: 0")
-    with pytest.raises(ConfigError, match="flat_grow_px must be >= 0"):
+    with pytest.raises(ConfigError, match="flat_grow_px and grabcut_keep_dark_px must be >= 0"):
         load_config(SegmenterConfig, "flat_grow_px: -1")
+    with pytest.raises(ConfigError, match="flat_grow_px and grabcut_keep_dark_px must be >= 0"):
+        load_config(SegmenterConfig, "grabcut_keep_dark_px: -5")
     with pytest.raises(ConfigError, match="flat_dark_value <= 255"):
         load_config(SegmenterConfig, "flat_dark_value: 300")
     with pytest.raises(PerceptionError, match="need at least 5 points"):
@@ -500,7 +530,10 @@ def test_real_m2t2_scene_01_iou():
     # the black cable (59 % valid depth, flat) comes from the dark-flat-object step plus
     # the coil's depth segment it absorbs: measured 0.692, 0.1 margin
     assert ious["obj_6"] > 0.59, ious
-    assert ious["toy_plane"] > 0.8  # the four labelled parts come out as one object
+    # the four labelled parts come out as one object; its black wheels, which GrabCut takes
+    # for their shadow, stay in the mask (grabcut_keep_dark_px): measured 0.904 (0.871
+    # without); 0.02 margin for OpenCV / BLAS differences, below which the step did nothing
+    assert ious["toy_plane"] > 0.884, ious
     # the granola box held in the gripper is not a table object
     held = capture.held_masks["obj_9"]
     assert max((s.mask & held).sum() / max(held.sum(), 1) for s in result.segments) < 0.1

@@ -6,7 +6,8 @@
   off the colour, differently per capture, and the offset grows towards the image's
   left edge: a scale of ~2 % between the depth and colour intrinsics plus a shift
   (:class:`ImageWarp`). :func:`estimate_image_shift` is the shift-only special case.
-* :func:`grabcut_refine`: snap a mask to colour edges by GrabCut.
+* :func:`grabcut_refine`: snap a mask to colour edges by GrabCut; :func:`dropped_blobs`:
+  the dark blobs it took out (a black tyre, which its colour model takes for shadow).
 * :func:`flat_dark_masks`: dark flat objects (cables) with little valid depth, by colour;
   :func:`absorb_into_flat` joins the dark flat depth segments that touch them (the
   parts of a coil that did return depth).
@@ -20,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["ImageWarp", "estimate_image_warp", "estimate_image_shift", "shift_mask", "grabcut_refine",
+__all__ = ["ImageWarp", "estimate_image_warp", "estimate_image_shift", "shift_mask", "grabcut_refine", "dropped_blobs",
            "flat_dark_masks", "absorb_into_flat", "colour_edges", "fill_enclosed"]
 
 log = logging.getLogger(__name__)
@@ -194,6 +195,28 @@ def grabcut_refine(color: np.ndarray, mask: np.ndarray, iterations: int, margin:
         return mask
     if min_agreement > 0 and (out & mask).sum() < min_agreement * (out | mask).sum():
         return mask
+    return out
+
+
+def dropped_blobs(color: np.ndarray, depth_mask: np.ndarray, grabcut_mask: np.ndarray, *, min_px: int,
+                  dark_value: int, open_px: int = 7) -> np.ndarray:
+    """(H, W) bool: the blobs GrabCut took out of ``depth_mask`` (``grabcut_mask``: what it
+    kept) that cover ``min_px`` pixels or more after an ``open_px`` opening (a rim of
+    misregistration is no blob) and are dark (median brightest channel below
+    ``dark_value``), back to their own edge."""
+    import cv2
+
+    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (open_px, open_px))
+    dropped = (depth_mask & ~grabcut_mask).astype(np.uint8)
+    count, blobs, stats, _ = cv2.connectedComponentsWithStats(cv2.morphologyEx(dropped, cv2.MORPH_OPEN, kernel))
+    out = np.zeros(depth_mask.shape, dtype=bool)
+    bright = np.asarray(color)[:, :, :3].max(axis=2)
+    for j in range(1, count):
+        if stats[j, cv2.CC_STAT_AREA] < min_px:
+            continue
+        blob = (cv2.dilate((blobs == j).astype(np.uint8), kernel) > 0) & (dropped > 0)
+        if np.median(bright[blob]) < dark_value:
+            out |= blob
     return out
 
 

@@ -21,8 +21,10 @@ Steps of :func:`segment_scene`:
    mask by an IoU of ``grabcut_min_agreement`` or more; what GrabCut takes out becomes an
    object of its own where its points stand ``behind_gap`` behind the rest with their
    foot hidden (:func:`.behind.parts_behind`: a bottle's top above the box in front of
-   it, in the box's cluster). Before that (``align_max_shift_px`` > 0)
-   all masks move by the capture's depth-to-colour warp (a shift, and with
+   it, in the box's cluster); dark blobs of ``grabcut_keep_dark_px`` or more that it
+   takes out stay in the mask (:func:`.refine.dropped_blobs`: GrabCut's colour model
+   cannot tell a toy plane's black wheels from their shadow on the table).
+   Before that (``align_max_shift_px`` > 0) all masks move by the capture's depth-to-colour warp (a shift, and with
    ``align_max_scale`` > 0 a scale per axis), estimated from the colour edges
    (:func:`.refine.estimate_image_warp`): the M2T2 captures are misregistered by
    4-17 px, differently per capture, and by a ~2 % scale.
@@ -59,8 +61,8 @@ from drake_twin.episode import CameraView
 from drake_twin.perception.behind import parts_behind
 from drake_twin.perception.cloud import Cloud, PerceptionError, pixels_to_mask, voxel_downsample, world_cloud
 from drake_twin.perception.descriptors import ObjectDescriptors, describe_object, table_frame
-from drake_twin.perception.refine import (ImageWarp, absorb_into_flat, estimate_image_warp, fill_enclosed, flat_dark_masks,
-                                          grabcut_refine)
+from drake_twin.perception.refine import (ImageWarp, absorb_into_flat, dropped_blobs, estimate_image_warp, fill_enclosed,
+                                          flat_dark_masks, grabcut_refine)
 from drake_twin.perception.split import join_alike_touching, split_by_colour, split_touching
 
 __all__ = ["SegmenterConfig", "TablePlane", "Segment", "SceneSegmentation", "fit_table_plane",
@@ -115,6 +117,7 @@ class SegmenterConfig:
     behind_gap: float = 0.01  # > 0: a part GrabCut drops that stands this far behind the rest, foot hidden, is an object
     behind_min_rise: float = 0.03  # ... and rises this much (metres): flat parts are lids and wings
     behind_min_px: int = 200  # ... and covers this many pixels after a 7 px opening
+    grabcut_keep_dark_px: int = 200  # > 0: dark blobs this big (px, after a 7 px opening) GrabCut drops stay (tyres)
     fill_holes: bool = True  # fill the holes a mask encloses, except other segments' pixels (a bowl's inside without depth)
     describe: bool = True
 
@@ -147,8 +150,9 @@ class SegmenterConfig:
         if self.behind_gap < 0 or self.behind_min_rise < 0 or self.behind_min_px < 1:
             raise ValueError(f"need behind_gap >= 0 (0: off), behind_min_rise >= 0, behind_min_px >= 1; got "
                              f"{self.behind_gap}, {self.behind_min_rise}, {self.behind_min_px}")
-        if self.flat_grow_px < 0:
-            raise ValueError(f"flat_grow_px must be >= 0 (0: off), got {self.flat_grow_px}")
+        if self.flat_grow_px < 0 or self.grabcut_keep_dark_px < 0:
+            raise ValueError(f"flat_grow_px and grabcut_keep_dark_px must be >= 0 (0: off), got {self.flat_grow_px}, "
+                             f"{self.grabcut_keep_dark_px}")
         if self.plane_iterations < 1 or self.plane_sample_points < 3 or self.min_cluster_voxels < 1 or self.closing_px < 0:
             raise ValueError("plane_iterations and min_cluster_voxels must be >= 1, closing_px >= 0")
 
@@ -387,8 +391,13 @@ def segment_scene(view: CameraView, config: SegmenterConfig | None = None, *, rn
             m = grabcut_refine(view.color, m, config.grabcut_iterations, config.grabcut_margin_px,
                                min_agreement=config.grabcut_min_agreement)
             m &= (claimed == 0) | (claimed == i + 1)
+            grabbed = m
+            if config.grabcut_keep_dark_px > 0 and config.flat_dark_value > 0:  # GrabCut takes a black tyre for its shadow
+                back = dropped_blobs(view.color, depth_mask, grabbed, min_px=config.grabcut_keep_dark_px,
+                                     dark_value=config.flat_dark_value)
+                m = m | back  # a part of the depth mask, which keeps off the other segments
             if config.behind_gap > 0 and config.support_gap is not None:
-                pieces = parts_behind(segment.cloud, depth_mask, m, warp.apply_pixels(segment.cloud.pixels, shape),
+                pieces = parts_behind(segment.cloud, depth_mask, grabbed, warp.apply_pixels(segment.cloud.pixels, shape),
                                       table.height(segment.cloud.p_W), view, table.normal_W, config)
                 for piece in pieces:
                     mask_behind = cv2.morphologyEx(warp.apply_mask(pixels_to_mask(segment.cloud.pixels[piece], shape)).astype(
