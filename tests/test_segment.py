@@ -13,7 +13,7 @@ from drake_twin.paths import data_dir
 from drake_twin.perception.cloud import Cloud, PerceptionError, world_cloud
 from drake_twin.perception.descriptors import COLOUR_NAMES, describe_object, name_colour
 from drake_twin.perception.refine import (ImageWarp, dropped_blobs, estimate_image_shift, estimate_image_warp,
-                                         fill_enclosed, flat_dark_masks, grabcut_refine, shift_mask)
+                                         fill_enclosed, flat_dark_masks, grabcut_refine, regrow_flat, shift_mask)
 from drake_twin.perception.segment import SegmenterConfig, cluster_points, fit_table_plane, segment_scene
 
 # ---------------------------------------------------------------- ray casting
@@ -485,6 +485,39 @@ def test_fill_enclosed_fills_holes_but_not_other_objects():
     assert fill_enclosed([]) == []
 
 
+def test_fill_enclosed_keeps_out_the_table_seen_inside_a_coil():
+    coil = np.zeros((40, 40), bool)
+    coil[5:35, 5:35] = True
+    coil[12:28, 12:28] = False  # 16 x 16 hole: the table seen through a cable coil
+    table = np.zeros_like(coil)
+    table[14:26, 14:26] = True  # 12 x 12 of the hole returns table depth, its rim none
+    kept, = fill_enclosed([coil], keep_out=[table])
+    # exact pixel counts: the rim of the hole without table depth (16^2 - 12^2) is filled, the table is not
+    assert kept.sum() == coil.sum() + 16 * 16 - 12 * 12 and not (kept & table).any()
+    # a None entry fills as before (a bowl: its floor is the bowl's, whatever its depth)
+    assert fill_enclosed([coil], keep_out=[None])[0].sum() == 30 * 30
+
+
+def test_regrow_flat_reaches_what_grabcut_freed_but_not_the_table():
+    color = np.full((40, 60, 3), 200, np.uint8)
+    color[10:30, 5:55] = 20  # a dark band: a cable (value 20 < 50)
+    flat = np.zeros((40, 60), bool)
+    flat[10:30, 5:15] = True  # the flat mask found so far: the cable's left end
+    bottle = np.zeros_like(flat)
+    bottle[0:40, 30:34] = True  # a final mask crossing the band (GrabCut took the cable out of it)
+    table = np.zeros_like(flat)
+    table[10:30, 22:25] = True  # table depth in the band: a dark shadow on the wood, not cable
+    grown, = regrow_flat(color, [flat], np.zeros_like(flat), bottle, dark_value=50, grow_px=100, gap_px=2)
+    # it grows along the band up to 2 px before the bottle (u = 27), never into the bright image
+    assert grown[10:30, 5:28].all() and not grown[:, 28:].any() and not grown[:10].any() and not grown[30:].any()
+    walled, = regrow_flat(color, [flat], table, bottle, dark_value=50, grow_px=100, gap_px=2)
+    # table depth stops it (exact: the band up to u = 21)
+    assert walled[10:30, 5:22].all() and not walled[:, 22:].any()
+    short, = regrow_flat(color, [flat], np.zeros_like(flat), bottle, dark_value=50, grow_px=5, gap_px=2)
+    assert np.flatnonzero(short.any(axis=0)).max() == 14 + 5  # 5 one-pixel steps
+    assert regrow_flat(color, [], table, bottle, dark_value=50, grow_px=5, gap_px=2) == []
+
+
 def test_flat_dark_mask_grows_past_the_table_region():
     # a dark cable (value 20) across a bright image; valid table depth on the left only,
     # none on the cable itself: the part beyond the table's (closed) region is found only
@@ -528,8 +561,10 @@ def test_real_m2t2_scene_01_iou():
     # for GrabCut / RANSAC differences across OpenCV and BLAS builds
     assert np.mean(list(ious.values())) > 0.80, ious
     # the black cable (59 % valid depth, flat) comes from the dark-flat-object step plus
-    # the coil's depth segment it absorbs: measured 0.692, 0.1 margin
-    assert ious["obj_6"] > 0.59, ious
+    # the coil's depth segment it absorbs, grown again after GrabCut with the table seen
+    # inside the coil left out of its filled holes: measured 0.729 (0.706 without the
+    # regrowth), 0.1 margin
+    assert ious["obj_6"] > 0.63, ious
     # the four labelled parts come out as one object; its black wheels, which GrabCut takes
     # for their shadow, stay in the mask (grabcut_keep_dark_px): measured 0.904 (0.871
     # without); 0.02 margin for OpenCV / BLAS differences, below which the step did nothing
@@ -553,10 +588,12 @@ def test_real_m2t2_scene_00_cable_past_the_table_edge():
                            robot_mask_fn=m2t2_robot_mask_fn(capture.episode.robot_state.X_WG))
     ious = match_masks_iou(capture.instance_masks, [s.mask for s in result.segments])
     # the cable coil behind the mustard bottle lies mostly past the table's depth region;
-    # flat_grow_px follows its dark pixels there: measured 0.504 (0.276 without), 0.1 margin
-    assert ious["obj_9"] > 0.4, ious
-    # measured 0.826 over 9 objects; 0.05 margin for GrabCut / RANSAC differences
-    assert np.mean(list(ious.values())) > 0.77, ious
+    # flat_grow_px follows its dark pixels there: measured 0.504 (0.276 without); the second
+    # growth after GrabCut (flat_regrow_gap_px) reaches the strands beside the bottle: 0.583.
+    # 0.06 margin: above 0.52 the regrowth did something
+    assert ious["obj_9"] > 0.52, ious
+    # measured 0.836 over 9 objects; 0.05 margin for GrabCut / RANSAC differences
+    assert np.mean(list(ious.values())) > 0.78, ious
 
 
 @pytest.mark.needs_data

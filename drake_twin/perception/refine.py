@@ -11,6 +11,7 @@
 * :func:`flat_dark_masks`: dark flat objects (cables) with little valid depth, by colour;
   :func:`absorb_into_flat` joins the dark flat depth segments that touch them (the
   parts of a coil that did return depth).
+  :func:`regrow_flat` grows them again once GrabCut has drawn the other masks.
 * :func:`fill_enclosed`: fill the holes a mask encloses (a bowl's inside without depth).
 """
 
@@ -22,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 __all__ = ["ImageWarp", "estimate_image_warp", "estimate_image_shift", "shift_mask", "grabcut_refine", "dropped_blobs",
-           "flat_dark_masks", "absorb_into_flat", "colour_edges", "fill_enclosed"]
+           "flat_dark_masks", "absorb_into_flat", "regrow_flat", "colour_edges", "fill_enclosed"]
 
 log = logging.getLogger(__name__)
 
@@ -243,16 +244,39 @@ def flat_dark_masks(color: np.ndarray, on_table: np.ndarray, claimed: np.ndarray
     min_px = min_area * claimed.shape[0] * claimed.shape[1]
     masks = [comp == c for c in range(1, count) if stats[c, cv2.CC_STAT_AREA] >= min_px]
     if grow_px > 0 and masks:
-        allowed = ((value < dark_value) & (table == 0) & ~near).astype(np.uint8)
-        cross = cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))
-        grown = []
-        for m in masks:
-            g = m.astype(np.uint8)
-            for _ in range(grow_px):
-                g = cv2.dilate(g, cross) & (allowed | m.astype(np.uint8))
-            grown.append(g > 0)
-        masks = grown
+        masks = _grow_into(masks, (value < dark_value) & (table == 0) & ~near, grow_px)
     return masks
+
+
+def _grow_into(masks: list[np.ndarray], allowed: np.ndarray, steps: int) -> list[np.ndarray]:
+    """Each mask grown ``steps`` times by one 4-connected pixel into ``allowed`` (H, W) bool."""
+    import cv2
+
+    cross = cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))
+    grown = []
+    for m in masks:
+        g, keep = m.astype(np.uint8), (allowed | m).astype(np.uint8)
+        for _ in range(steps):
+            g = cv2.dilate(g, cross) & keep
+        grown.append(g > 0)
+    return grown
+
+
+def regrow_flat(color: np.ndarray, flat_masks: list[np.ndarray], on_table: np.ndarray, others: np.ndarray, *,
+                dark_value: int, grow_px: int, gap_px: int) -> list[np.ndarray]:
+    """:func:`flat_dark_masks`' growth once more, against the final masks ``others``
+    ((H, W) bool, after GrabCut) instead of the depth clusters: up to ``grow_px`` steps
+    into touching dark pixels (HSV value below ``dark_value``) without table depth
+    (``on_table``) that lie more than ``gap_px`` from ``others``. A cable's dark pixels
+    whose low points joined a neighbour's cluster, and which GrabCut then took out of
+    its mask, are free again."""
+    import cv2
+
+    if not flat_masks or grow_px <= 0:
+        return list(flat_masks)
+    value = cv2.cvtColor(np.ascontiguousarray(color[:, :, :3]), cv2.COLOR_RGB2HSV)[:, :, 2]
+    near = cv2.dilate(others.astype(np.uint8), np.ones((2 * gap_px + 1,) * 2, np.uint8)) > 0
+    return _grow_into(flat_masks, (value < dark_value) & ~on_table & ~near, grow_px)
 
 
 def absorb_into_flat(flat_masks: list[np.ndarray], masks: list[np.ndarray], absorbable: list[bool], *,
@@ -279,18 +303,21 @@ def absorb_into_flat(flat_masks: list[np.ndarray], masks: list[np.ndarray], abso
     return groups, absorbed
 
 
-def fill_enclosed(masks: list[np.ndarray]) -> list[np.ndarray]:
+def fill_enclosed(masks: list[np.ndarray], keep_out: list[np.ndarray | None] | None = None) -> list[np.ndarray]:
     """Each mask ((H, W) bool) with the holes it encloses filled, except the pixels of
-    the other masks (an object inside a box or bowl stays its own). Depth is often
-    missing or off on the inside of a bowl (steep, dark, specular), which leaves a
-    hole where the object is seen."""
+    the other masks (an object inside a box or bowl stays its own) and, per mask, those
+    of ``keep_out[i]`` ((H, W) bool or None; a flat object's: the table's own depth,
+    seen through a cable coil). Depth is often missing or off on the inside of a bowl
+    (steep, dark, specular), which leaves a hole where the object is seen."""
     from scipy.ndimage import binary_fill_holes
 
     if not masks:
         return []
     count = np.sum(masks, axis=0)
     out = []
-    for m in masks:
+    for i, m in enumerate(masks):
         others = count - m.astype(count.dtype) > 0
+        if keep_out is not None and keep_out[i] is not None:
+            others |= keep_out[i]
         out.append(m | (binary_fill_holes(m) & ~others))
     return out

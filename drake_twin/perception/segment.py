@@ -43,9 +43,13 @@ Steps of :func:`segment_scene`:
    depth is missing or off the table surface, away from the other segments; dark
    depth segments lower than ``flat_max_height`` that touch one join it (a coil's
    parts that do return depth). Each grows up to ``flat_grow_px`` into touching dark
-   pixels without table depth, past the table's region (a coil at the table's back edge).
+   pixels without table depth, past the table's region (a coil at the table's back edge),
+   and (``flat_regrow_gap_px`` >= 0) once more after GrabCut, up to that far from the
+   final masks (:func:`.refine.regrow_flat`: a coil's strands whose low points joined
+   the bottle beside it).
 7. (``fill_holes``) every mask takes the holes it encloses, except other segments'
-   pixels (a bowl's inside without depth; a cube inside a box stays its own).
+   pixels (a bowl's inside without depth; a cube inside a box stays its own) and, for
+   flat objects, pixels with table depth (the table inside a cable coil).
 """
 
 from __future__ import annotations
@@ -62,7 +66,7 @@ from drake_twin.perception.behind import parts_behind
 from drake_twin.perception.cloud import Cloud, PerceptionError, pixels_to_mask, voxel_downsample, world_cloud
 from drake_twin.perception.descriptors import ObjectDescriptors, describe_object, table_frame
 from drake_twin.perception.refine import (ImageWarp, absorb_into_flat, dropped_blobs, estimate_image_warp, fill_enclosed,
-                                          flat_dark_masks, grabcut_refine)
+                                          flat_dark_masks, grabcut_refine, regrow_flat)
 from drake_twin.perception.split import join_alike_touching, split_by_colour, split_touching
 
 __all__ = ["SegmenterConfig", "TablePlane", "Segment", "SceneSegmentation", "fit_table_plane",
@@ -107,6 +111,7 @@ class SegmenterConfig:
     flat_min_area: float = 5e-4  # fraction of the image a flat object must cover
     flat_grow_px: int = 25  # > 0: flat objects grow this far (px) into touching dark pixels off the table's depth region
     flat_max_height: float = 0.04  # > 0: dark depth segments lower than this (metres) that touch a flat object join it
+    flat_regrow_gap_px: int = 2  # >= 0: after GrabCut, flat objects grow again (flat_grow_px) up to this far from the masks; < 0: off
     closing_px: int = 5
     align_max_shift_px: int = 24  # > 0: shift the depth masks onto the colour edges (estimate_image_warp), up to this far
     align_max_scale: float = 0.04  # > 0: also scale them about the image centre by up to this fraction per axis
@@ -419,8 +424,14 @@ def segment_scene(view: CameraView, config: SegmenterConfig | None = None, *, rn
             segment.descriptors = describe_object(piece, table.normal_W, table.offset, view.color, m)
         segments.append(segment)
         taken |= m
+    table_seen = warp.apply_mask(pixels_to_mask(cloud.pixels[np.abs(height) < config.flat_table_band], shape))
+    if flat_masks and config.flat_regrow_gap_px >= 0:  # on the table's depth pixels, unwarped, like flat_dark_masks
+        flat_masks = regrow_flat(view.color, flat_masks, on_table, taken, dark_value=config.flat_dark_value,
+                                 grow_px=config.flat_grow_px, gap_px=config.flat_regrow_gap_px)
     if config.fill_holes:  # descriptors keep the unfilled masks: their colour is the seen object's
-        filled = fill_enclosed([s.mask for s in segments] + flat_masks)
+        # a flat object's holes that show the table's own depth are the table (inside a cable coil)
+        filled = fill_enclosed([s.mask for s in segments] + flat_masks,
+                               keep_out=[None] * len(segments) + [table_seen] * len(flat_masks))
         for segment, m in zip(segments, filled):
             segment.mask = m
         flat_masks = filled[len(segments):]
