@@ -18,8 +18,8 @@ from drake_twin.episode import CameraInfo, CameraView
 from drake_twin.geometry import CameraIntrinsics, invert, look_at, make_transform, rotation_angle, rotation_from_rpy
 from drake_twin.twin.align import AlignConfig, AlignmentError, Observation, align_two_stage
 from drake_twin.twin.align.coarse import make_crop
-from drake_twin.twin.align.select import (TextureSampler, albedo_image, chroma_agreement, color_agreement,
-                                          texture_agreement, turned, view_score)
+from drake_twin.twin.align.select import (TextureSampler, albedo_image, box_turn_seeds, chroma_agreement,
+                                          color_agreement, texture_agreement, turned, view_score)
 from drake_twin.twin.render import MeshRenderer
 
 X_WC = look_at([0.45, -0.35, 0.5], [0.0, 0.0, 0.05])
@@ -173,3 +173,27 @@ def test_two_stage_picks_the_label_by_its_hue(scene):
 def test_bad_selection_color_source_is_a_clear_error():
     with pytest.raises(ValueError, match="selection_color_source must be 'texture' or 'render'"):
         AlignConfig(selection_color_source="hue")
+
+
+def test_box_turn_seeds_every_60_degrees():
+    X_WO = make_transform(rotation_from_rpy([0.2, -0.1, 0.7]), [0.3, 0.1, 0.05])
+    center_O = np.array([0.05, -0.02, 0.1])
+    # steps 4 are the former seeds (180, +90, -90 deg about each axis), to rounding
+    former = [turned(X_WO, SCALE, center_O, axis, a) for a in (np.pi, np.pi / 2, -np.pi / 2) for axis in np.eye(3)]
+    np.testing.assert_allclose(box_turn_seeds(X_WO, SCALE, center_O), former, atol=1e-12)
+    seeds = box_turn_seeds(X_WO, SCALE, center_O, steps=6)
+    assert len(seeds) == 15 and len(box_turn_seeds(X_WO, SCALE, center_O, quarter=False, steps=6)) == 3
+    # every seed is X_WO turned about one of O's axes (that axis fixed) by a multiple of 60 deg,
+    # the box centre staying put (1e-9: rotation-matrix rounding)
+    p_W = X_WO[:3, :3] @ (SCALE * center_O) + X_WO[:3, 3]
+    angles = []
+    for X in seeds:
+        np.testing.assert_allclose(X[:3, :3] @ (SCALE * center_O) + X[:3, 3], p_W, atol=1e-9)
+        R = X_WO[:3, :3].T @ X[:3, :3]
+        assert min(np.linalg.norm(R @ e - e) for e in np.eye(3)) < 1e-9
+        angles.append(round(np.degrees(rotation_angle(R))))
+    assert sorted(angles) == [60] * 6 + [120] * 6 + [180] * 3
+    with pytest.raises(AlignmentError, match="steps must be an integer >= 2"):
+        box_turn_seeds(X_WO, SCALE, center_O, steps=1)
+    with pytest.raises(ValueError, match="turn_steps must be >= 2"):
+        AlignConfig(turn_steps=1)

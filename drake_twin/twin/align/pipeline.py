@@ -192,7 +192,8 @@ def align_two_stage(mesh: trimesh.Trimesh, observation: Observation, config: Ali
     starts = [(X, s, True) for X, s, _ in coarse.candidates or [(coarse.X_WO, coarse.scale, coarse.score)]]
     if config.flip_hypotheses:  # ICP only from the turned copies
         starts += [(X, coarse.scale, False) for X in box_turn_seeds(coarse.X_WO, coarse.scale, center_O,
-                                                                    quarter=config.quarter_turn_hypotheses)]
+                                                                    quarter=config.quarter_turn_hypotheses,
+                                                                    steps=config.turn_steps)]
     # One bbox-scale + registration round from every start, then the remaining rounds
     # only from the refine_keep best by the selection score (most turned copies are
     # plainly wrong after one round; refining them further would only cost time).

@@ -45,10 +45,17 @@ def turned(X_WO: np.ndarray, scale: float, center_O: np.ndarray, axis: np.ndarra
     return X_WO @ make_transform(R, scale * (center_O - R @ center_O))
 
 
-def box_turn_seeds(X_WO: np.ndarray, scale: float, center_O: np.ndarray, *, quarter: bool = True) -> list[np.ndarray]:
+def box_turn_seeds(X_WO: np.ndarray, scale: float, center_O: np.ndarray, *, quarter: bool = True,
+                   steps: int = 4) -> list[np.ndarray]:
     """Poses ``(4, 4)``: ``X_WO`` turned 180 deg about each of O's axes, then (``quarter``)
-    +90 and -90 deg about each: 3 or 9 seeds."""
-    angles = (np.pi, np.pi / 2, -np.pi / 2) if quarter else (np.pi,)
+    by the other multiples of ``360 / steps`` deg about each (``steps`` 4: +90 and -90, 9
+    seeds; 6: +-60 and +-120, 15 seeds); 3 seeds without ``quarter``."""
+    if not isinstance(steps, (int, np.integer)) or steps < 2:
+        raise AlignmentError(f"box_turn_seeds: steps must be an integer >= 2 (turns of 360/steps deg), got {steps!r}")
+    angles = [np.pi]
+    if quarter:
+        turns = [2.0 * np.pi * k / steps for k in range(1, steps)]
+        angles += [a if a <= np.pi else a - 2.0 * np.pi for a in turns if not np.isclose(a, np.pi)]
     return [turned(X_WO, scale, center_O, axis, angle) for angle in angles for axis in np.eye(3)]
 
 

@@ -63,8 +63,9 @@ class AlignConfig:
     refine_hypotheses: int = 2                 # distinct coarse hypotheses fully refined; best re-rendered score wins
     hypothesis_separation: float = 0.5236      # rad (30 deg): refined hypotheses differ at least this much
     flip_hypotheses: bool = True               # also refine the best one turned 180 deg about each box axis (ICP)
-    quarter_turn_hypotheses: bool = True       # ... and turned +-90 deg about each box axis (ICP)
-    refine_keep: int = 3                       # starts refined past the first round (best by selection score)
+    quarter_turn_hypotheses: bool = True       # ... and turned by the other turn_steps multiples about each (ICP)
+    turn_steps: int = 6                        # ... those turns: the multiples of 360/turn_steps deg (6: 60 deg)
+    refine_keep: int = 4                       # starts refined past the first round (best by selection score)
     free_space_weight: float = 0.5             # selection: - w_v (rendered pixels in front of an observed surface)
     selection_color_weight: float = 1.0        # selection: + w (colour correlation, select.py), textured meshes only
     selection_color_source: Literal["texture", "render"] = "texture"  # selection colour: the texture at the shown
@@ -104,6 +105,8 @@ class AlignConfig:
         if self.free_space_weight < 0 or self.selection_color_weight < 0:
             raise ValueError(f"free_space_weight and selection_color_weight must be >= 0, got "
                              f"{self.free_space_weight}, {self.selection_color_weight}")
+        if self.turn_steps < 2:
+            raise ValueError(f"turn_steps must be >= 2 (box-turn seeds every 360/turn_steps deg), got {self.turn_steps}")
         if self.selection_color_source not in ("texture", "render"):
             raise ValueError(f"selection_color_source must be 'texture' or 'render', "
                              f"got {self.selection_color_source!r}")
