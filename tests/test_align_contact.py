@@ -155,3 +155,15 @@ def test_benchmark_held_pose_touches_both_pads():
     # (the contact points lie exactly on the pad faces, a box's closed boundary)
     boxes = gripper_exclude_fn(X_WT, grasp.width - 0.002 + 2e-6, TwinConfig(gripper_margin=0.0), pad=pad)
     assert not boxes(points @ X_WO[:3, :3].T + X_WO[:3, 3]).any()
+
+
+def test_selection_penalty_spares_the_slack(box):
+    from drake_twin.twin.align.pipeline import _contact_penalty
+
+    points, grasp, X_WO = box
+    shifted = [make_transform(None, d * grasp.X_WP[:3, 1]) @ X_WO for d in (0.0, 0.002, 0.006)]
+    refined = [(X, 1.0, 0.0) for X in shifted]  # residuals 0, 4 and 12 mm (2 x the offset)
+    penalty = _contact_penalty(refined, points, grasp, AlignConfig(contact_weight=5.0, contact_slack=0.005))
+    # within the 5 mm slack: free; 12 mm: 5 x (12 - 5) / 60 mm
+    np.testing.assert_allclose(penalty, [0.0, 0.0, 5.0 * 0.007 / 0.06], atol=1e-6)  # residuals exact to 1e-9 m
+    assert not _contact_penalty(refined, points, None, AlignConfig()).any()  # no grasp: no penalty

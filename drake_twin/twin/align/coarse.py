@@ -243,9 +243,6 @@ def coarse_search(renderer: MeshRenderer, rotations: np.ndarray, crop: CropView,
                                    crop.X_WV, reference=reference)
     scores = np.asarray(scores)
     order = np.argsort(-scores)
-    if contact is not None and config.contact_weight > 0:
-        order = np.argsort(-(scores - _contact_penalty(poses, scales, scores, contact, crop.X_WV, config)),
-                           kind="stable")
     if features is not None or (full.textured and config.color_weight > 0):
         order = _appearance_rerank(full, crop, order[: config.appearance_top_k], poses, scales, scores,
                                    radius_O, config, features)
@@ -314,22 +311,6 @@ def _distinct_best(poses: list, scores: list, k: int, separation: float) -> list
         if all(_angle(poses[i][:3, :3], poses[j][:3, :3]) > separation for j in bases):
             bases.append(int(i))
     return bases
-
-
-def _contact_penalty(poses: list, scales: list, scores: np.ndarray, contact: tuple, X_WV: np.ndarray,
-                     config: AlignConfig) -> np.ndarray:
-    """``contact_weight`` x the pad-contact residual / opening of every rendered hypothesis
-    once centred between the pads (a coarse translation is only the visible centroid's, so
-    the width mismatch counts, not the offset); 0 for the unrendered (score -inf) ones."""
-    points_O, grasp = contact
-    penalty = np.zeros(len(poses))
-    seen = np.flatnonzero(np.isfinite(scores))
-    if len(seen):
-        X_WO = X_WV[None] @ np.stack([poses[i] for i in seen])
-        s = np.asarray([scales[i] for i in seen])
-        residual = contact_residuals(points_O, centre_between_pads(points_O, X_WO, s, grasp), s, grasp)
-        penalty[seen] = config.contact_weight * residual / grasp.width
-    return penalty
 
 
 def _contact_search(evaluate, poses: list, scales: list, scores: list, center_O: np.ndarray, step: float,

@@ -99,12 +99,15 @@ def _selection_score(renderer: MeshRenderer, crop, X_WO: np.ndarray, scale: floa
 def _contact_penalty(refined: list, points_O: np.ndarray | None, grasp: GraspContact | None,
                      config: AlignConfig) -> np.ndarray:
     """Selection penalty of each refined ``(X_WO, scale, score)``: ``contact_weight`` times
-    its pad-contact residual over the opening (zeros without a grasp)."""
+    its pad-contact residual beyond ``contact_slack`` over the opening (zeros without a
+    grasp). The slack: a right pose of a generated mesh (+-3 % scale, smoothed) misses the
+    pads by 1-7 mm; a full-weight residual cost such a pose the selection against a wrong,
+    contact-perfect quarter turn of a brick."""
     if grasp is None or not refined or config.contact_weight == 0:
         return np.zeros(len(refined))
     X = np.asarray([r[0] for r in refined])
     residual = contact_residuals(points_O, X, np.asarray([r[1] for r in refined]), grasp)
-    return config.contact_weight * residual / grasp.width
+    return config.contact_weight * np.maximum(residual - config.contact_slack, 0.0) / grasp.width
 
 
 def _refine(renderer: MeshRenderer, crop_hi, p_WP: np.ndarray, X_WO: np.ndarray, scale: float, radius_O: float,

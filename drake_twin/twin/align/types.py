@@ -83,7 +83,8 @@ class AlignConfig:
     contact_render_k: int = 8
     contact_local_top_k: int = 1               # ... local search from that many best rendered ones
     contact_tolerance: float = 0.15
-    contact_weight: float = 5.0                # selection: - w (pad-contact residual / opening), held objects only
+    contact_weight: float = 5.0                # selection: - w (pad-contact residual - slack) / opening, held objects only
+    contact_slack: float = 0.005               # m of pad-contact residual not penalised (generated-mesh error)
 
     def __post_init__(self):
         if self.num_rotations < 1:
@@ -116,10 +117,11 @@ class AlignConfig:
             raise ValueError(f"spin_hypotheses must be 0 (off) or >= 2 turns, spin_top_k >= 1 and spin_local_top_k >= 0, "
                              f"got {self.spin_hypotheses}, {self.spin_top_k}, {self.spin_local_top_k}")
         if min(self.contact_turns, self.contact_render_k, self.contact_local_top_k, self.contact_tolerance,
-               self.contact_weight) < 0:
-            raise ValueError(f"contact_turns, contact_render_k, contact_local_top_k, contact_tolerance and contact_weight "
-                             f"must be >= 0, got {self.contact_turns}, {self.contact_render_k}, "
-                             f"{self.contact_local_top_k}, {self.contact_tolerance}, {self.contact_weight}")
+               self.contact_weight, self.contact_slack) < 0:
+            raise ValueError(f"contact_turns, contact_render_k, contact_local_top_k, contact_tolerance, contact_weight "
+                             f"and contact_slack must be >= 0, got {self.contact_turns}, {self.contact_render_k}, "
+                             f"{self.contact_local_top_k}, {self.contact_tolerance}, {self.contact_weight}, "
+                             f"{self.contact_slack}")
         if self.refine_rounds < 1 or self.ransac_iterations < 1 or self.icp_iterations < 1:
             raise ValueError("refine_rounds, ransac_iterations and icp_iterations must be >= 1")
 
