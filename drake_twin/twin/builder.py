@@ -20,7 +20,8 @@ palm at ``X_WG``, sized and oriented by the robot model's pad geometry
 (``drake_twin.sim.robot.load_robot_config(robot_state.robot).pad``) when it loads.
 With the pad geometry and ``robot_state.gripper_width`` the alignment is also told the
 grasp (:class:`~drake_twin.twin.align.GraspContact`: pads at ``X_WG``, the measured
-opening) and prefers poses that touch both pads.
+opening), which its contact prior uses when ``AlignConfig.contact_turns`` /
+``contact_weight`` are set (off by default).
 Arm links other than the fingers are not excluded (pass an ``exclude_fn`` for them).
 """
 

@@ -152,9 +152,10 @@ def align_two_stage(mesh: trimesh.Trimesh, observation: Observation, config: Ali
     renderer / features : reuse a :class:`MeshRenderer` of this mesh or a features
         adapter; by default built here (DINOv2 only when ``config.features`` says so).
     grasp : the gripper's pads and measured opening when the object is held
-        (:class:`~drake_twin.twin.align.contact.GraspContact`): contact-consistent turns of
-        the best coarse hypotheses are rendered too, and the selection prefers poses that
-        touch both pads.
+        (:class:`~drake_twin.twin.align.contact.GraspContact`): with ``config.contact_turns``
+        contact-consistent turns of the best coarse hypotheses are rendered too, with
+        ``config.contact_weight`` the selection prefers poses that touch both pads (both
+        off by default).
     """
     config = config or AlignConfig()
     timings: dict[str, float] = {}

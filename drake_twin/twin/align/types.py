@@ -78,12 +78,14 @@ class AlignConfig:
     spin_local_top_k: int = 2                  # ... local search from that many best turned copies
     # held objects (align_two_stage(grasp=), contact.py): the spin_top_k best hypotheses turned in
     # 360/n deg steps about the closing axis and the box axes; only the contact_render_k with the
-    # lowest pad-contact residual (and <= contact_tolerance x the opening) are rendered; 0/1 = off
-    contact_turns: int = 12
+    # lowest pad-contact residual (and <= contact_tolerance x the opening) are rendered; 0/1 = off.
+    # Off by default with contact_weight 0: 12 / 5.0 took the held mug 7 -> 8 of 10 but lost a held
+    # foam brick 9 -> 8 (a contact-consistent quarter turn), +15-20 % coarse renders (alignment.md)
+    contact_turns: int = 0
     contact_render_k: int = 8
     contact_local_top_k: int = 1               # ... local search from that many best rendered ones
     contact_tolerance: float = 0.15
-    contact_weight: float = 5.0                # selection: - w (pad-contact residual - slack) / opening, held objects only
+    contact_weight: float = 0.0                # selection: - w (pad-contact residual - slack) / opening (5: opt-in)
     contact_slack: float = 0.005               # m of pad-contact residual not penalised (generated-mesh error)
 
     def __post_init__(self):
