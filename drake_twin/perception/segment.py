@@ -3,7 +3,7 @@
 Steps of :func:`segment_scene`:
 
 1. World cloud of the view inside ``depth_range`` (and ``workspace_W`` when given).
-2. Table plane by RANSAC on a voxel-downsampled copy; hypotheses tilted more than
+2. Table plane by RANSAC on a voxel-downsampled copy (:mod:`.table`); hypotheses tilted more than
    ``plane_max_tilt_deg`` from ``up_W`` are rejected before scoring, so walls and
    box sides never win; the winner is refined by least squares on its inliers.
    With ``up_W=None`` (camera pose unknown) any plane is accepted and its normal
@@ -15,7 +15,7 @@ Steps of :func:`segment_scene`:
    points join the nearest core cluster within ``attach_distance``.
 4. Clusters of at least ``min_cluster_voxels`` whose lowest points come within
    ``support_gap`` of the table are table objects (held objects and arm links float
-   and are dropped). Each becomes a :class:`Segment`: its points' pixels form the
+   and are dropped). Each becomes a :class:`Segment` (:func:`.masks.finish_masks`): its points' pixels form the
    mask, closed morphologically with a ``closing_px`` kernel, then (``grabcut_iterations``
    > 0) snapped to colour edges by GrabCut, kept only where it overlaps the depth
    mask by an IoU of ``grabcut_min_agreement`` or more; what GrabCut takes out becomes an
@@ -62,13 +62,14 @@ from typing import Callable
 import numpy as np
 
 from drake_twin.episode import CameraView
-from drake_twin.perception.behind import parts_behind
-from drake_twin.perception.cloud import Cloud, PerceptionError, pixels_to_mask, voxel_downsample, world_cloud
-from drake_twin.perception.descriptors import ObjectDescriptors, describe_object, table_frame
-from drake_twin.perception.refine import (ImageWarp, absorb_into_flat, dropped_blobs, estimate_image_warp, fill_enclosed,
-                                          flat_dark_masks, grabcut_refine, regrow_flat)
+from drake_twin.perception.cloud import PerceptionError, pixels_to_mask, world_cloud
+from drake_twin.perception.descriptors import table_frame
+from drake_twin.perception.masks import Segment, finish_masks
+from drake_twin.perception.refine import ImageWarp, estimate_image_warp
 from drake_twin.perception.split import join_alike_touching, split_by_colour, split_touching
+from drake_twin.perception.table import TablePlane, cluster_points, cluster_with_attachment, fit_table_plane
 
+# TablePlane, fit_table_plane, cluster_points (.table) and Segment (.masks) are re-exported: their old home
 __all__ = ["SegmenterConfig", "TablePlane", "Segment", "SceneSegmentation", "fit_table_plane",
            "cluster_points", "segment_scene"]
 
@@ -162,29 +163,6 @@ class SegmenterConfig:
             raise ValueError("plane_iterations and min_cluster_voxels must be >= 1, closing_px >= 0")
 
 
-@dataclass(frozen=True)
-class TablePlane:
-    """Plane ``normal_W . p_W + offset = 0``; ``normal_W`` points to the side objects are on."""
-
-    normal_W: np.ndarray
-    offset: float
-    inlier_fraction: float
-
-    def height(self, p_W: np.ndarray) -> np.ndarray:
-        """Signed distance (metres) of ``p_W (N, 3)`` above the plane."""
-        return np.asarray(p_W, dtype=float).reshape(-1, 3) @ self.normal_W + self.offset
-
-
-@dataclass
-class Segment:
-    """One object on the table: image mask (H, W) bool, world cloud, descriptors."""
-
-    id: int
-    mask: np.ndarray
-    cloud: Cloud
-    descriptors: ObjectDescriptors | None = None
-
-
 @dataclass
 class SceneSegmentation:
     table: TablePlane
@@ -192,106 +170,7 @@ class SceneSegmentation:
     seconds: float = 0.0
 
 
-def fit_table_plane(p_W: np.ndarray, *, distance: float, iterations: int, rng: np.random.Generator,
-                    up_W: np.ndarray | None = (0.0, 0.0, 1.0), max_tilt_deg: float = 20.0,
-                    p_WCamera: np.ndarray | None = None) -> TablePlane:
-    """RANSAC plane through ``p_W (N, 3)`` with the most inliers within ``distance``.
-    With ``up_W`` only planes within ``max_tilt_deg`` of it count, and the normal
-    points along ``up_W``; otherwise it points towards ``p_WCamera`` when given."""
-    p = np.asarray(p_W, dtype=float).reshape(-1, 3)
-    if len(p) < 3:
-        raise PerceptionError(f"table plane: need at least 3 points, got {len(p)}")
-    idx = rng.integers(0, len(p), size=(iterations, 3))
-    a, b, c = p[idx[:, 0]], p[idx[:, 1]], p[idx[:, 2]]
-    n = np.cross(b - a, c - a)
-    norm = np.linalg.norm(n, axis=1)
-    ok = norm > 1e-12
-    n[ok] /= norm[ok, None]
-    if up_W is not None:
-        up = np.asarray(up_W, dtype=float) / np.linalg.norm(up_W)
-        ok &= np.abs(n @ up) >= np.cos(np.radians(max_tilt_deg))
-    if not ok.any():
-        raise PerceptionError(f"table plane: no plane within {max_tilt_deg} deg of up_W {up_W} among {iterations} "
-                              "RANSAC hypotheses; is X_WC right (camera pose in world)?")
-    n, d = n[ok], -np.einsum("ij,ij->i", n[ok], a[ok])
-    best_count, best = -1, 0
-    for start in range(0, len(n), 64):  # chunks keep memory at 64 x N
-        counts = (np.abs(p @ n[start:start + 64].T + d[start:start + 64]) < distance).sum(axis=0)
-        j = int(np.argmax(counts))
-        if counts[j] > best_count:
-            best_count, best = int(counts[j]), start + j
-    normal, offset = n[best], d[best]
-    for _ in range(2):  # least-squares refit on the inliers
-        inliers = p[np.abs(p @ normal + offset) < distance]
-        centre = inliers.mean(axis=0)
-        normal = np.linalg.svd(inliers - centre, full_matrices=False)[2][2]
-        offset = -float(normal @ centre)
-    if up_W is not None:
-        flip = normal @ up < 0
-    elif p_WCamera is not None:
-        flip = normal @ np.asarray(p_WCamera, dtype=float) + offset < 0
-    else:
-        flip = False
-    if flip:
-        normal, offset = -normal, -offset
-    if up_W is not None and np.degrees(np.arccos(np.clip(normal @ up, -1, 1))) > max_tilt_deg:
-        raise PerceptionError(f"table plane: refined normal {normal.round(3).tolist()} is more than {max_tilt_deg} deg from up_W")
-    fraction = float(np.mean(np.abs(p @ normal + offset) < distance))
-    return TablePlane(normal_W=normal, offset=float(offset), inlier_fraction=fraction)
-
-
-def cluster_points(p_W: np.ndarray, voxel: float, distance: float | None = None) -> tuple[np.ndarray, int]:
-    """Euclidean clusters of ``p_W (N, 3)``: points are reduced to their ``voxel``
-    means, means closer than ``distance`` (default ``1.5 * voxel``) are linked, and
-    each point takes the connected component of its voxel.
-    Returns ``(labels (N,) int, number of components)``."""
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
-    from scipy.spatial import cKDTree
-
-    p = np.asarray(p_W, dtype=float).reshape(-1, 3)
-    if len(p) == 0:
-        return np.zeros(0, dtype=np.int64), 0
-    keys = np.floor(p / voxel).astype(np.int64)
-    _, point_voxel, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
-    point_voxel = point_voxel.reshape(-1)
-    means = np.zeros((len(counts), 3))
-    np.add.at(means, point_voxel, p)
-    means /= counts[:, None]
-    pairs = cKDTree(means).query_pairs(distance or 1.5 * voxel, output_type="ndarray")
-    graph = coo_matrix((np.ones(len(pairs), dtype=np.int8), (pairs[:, 0], pairs[:, 1])), shape=(len(means),) * 2)
-    count, voxel_label = connected_components(graph, directed=False)
-    return voxel_label[point_voxel], int(count)
-
-
 _MIN_SUPPORT_POINTS = 5  # points within support_gap of the table that make a cluster 'resting on it'
-
-
-def _cluster_with_attachment(p_W: np.ndarray, height: np.ndarray, config: SegmenterConfig) -> np.ndarray:
-    """Cluster labels (N,) int, -1 = none. Clusters are found among the points at
-    least ``core_height`` above the table (clear of the table's depth noise); those
-    of ``min_cluster_voxels`` or more keep, and lower points join the cluster of the
-    nearest core point within ``attach_distance`` (an object's bottom rim)."""
-    from scipy.spatial import cKDTree
-
-    labels = np.full(len(p_W), -1, dtype=np.int64)
-    core = np.flatnonzero(height >= config.core_height)
-    if len(core) == 0:
-        return labels
-    core_labels, count = cluster_points(p_W[core], config.cluster_voxel, config.cluster_distance)
-    keys = np.floor(p_W[core] / config.cluster_voxel).astype(np.int64)
-    voxel_ids = np.unique(np.column_stack([core_labels, keys]), axis=0)[:, 0]
-    big = np.bincount(voxel_ids, minlength=count) >= config.min_cluster_voxels
-    renumber = np.full(count, -1)
-    renumber[big] = np.arange(int(big.sum()))
-    labels[core] = renumber[core_labels]
-    seeds = core[labels[core] >= 0]
-    low = np.flatnonzero(height < config.core_height)
-    if len(seeds) and len(low):
-        dist, j = cKDTree(p_W[seeds]).query(p_W[low], distance_upper_bound=config.attach_distance)
-        hit = np.isfinite(dist)
-        labels[low[hit]] = labels[seeds[j[hit]]]
-    return labels
 
 
 def segment_scene(view: CameraView, config: SegmenterConfig | None = None, *, rng: np.random.Generator,
@@ -323,7 +202,7 @@ def segment_scene(view: CameraView, config: SegmenterConfig | None = None, *, rn
             raise PerceptionError(f"robot_mask_fn must return one bool per point, got shape {is_robot.shape}")
         keep[np.flatnonzero(keep)[is_robot]] = False
     above, above_height = cloud.select(keep), height[keep]
-    labels = _cluster_with_attachment(above.p_W, above_height, config)
+    labels = cluster_with_attachment(above.p_W, above_height, config)
     import cv2
 
     shape = (view.intrinsics.height, view.intrinsics.width)
@@ -363,86 +242,7 @@ def segment_scene(view: CameraView, config: SegmenterConfig | None = None, *, rn
                 and np.count_nonzero(above_height[members] < config.support_gap) < _MIN_SUPPORT_POINTS):
             continue  # floats above the table: held object or robot link
         segments.append(Segment(id=len(segments), mask=np.zeros(0, bool), cloud=above.select(members)))
-    raw = [warp.apply_mask(pixels_to_mask(s.cloud.pixels, shape)) for s in segments]
-    claimed = np.zeros(shape, dtype=np.int32)
-    for i, m in enumerate(raw):
-        claimed[m] = i + 1
-    flat_masks = []
-    if config.flat_dark_value > 0:
-        on_table = pixels_to_mask(cloud.pixels[np.abs(height) < config.flat_table_band], shape)
-        flat_masks = flat_dark_masks(view.color, on_table, claimed, dark_value=config.flat_dark_value,
-                                     min_area=config.flat_min_area, grow_px=config.flat_grow_px)
-        if config.flat_max_height > 0 and flat_masks:
-            value = cv2.cvtColor(np.ascontiguousarray(view.color[:, :, :3]), cv2.COLOR_RGB2HSV)[:, :, 2]
-            flat_dark = [bool(np.percentile(table.height(s.cloud.p_W), 90) < config.flat_max_height
-                              and np.median(value[m]) < config.flat_dark_value) for s, m in zip(segments, raw)]
-            # flat masks keep 4 px off other segments (flat_dark_masks), so bridge that and the closing
-            flat_masks, absorbed = absorb_into_flat(flat_masks, raw, flat_dark, gap_px=config.closing_px + 8)
-            flat_masks = [cv2.morphologyEx(f.astype(np.uint8), cv2.MORPH_CLOSE, close) > 0 for f in flat_masks]
-            segments = [s for s, a in zip(segments, absorbed) if not a]
-            raw = [m for m, a in zip(raw, absorbed) if not a]
-            claimed = np.zeros(shape, dtype=np.int32)
-            for i, m in enumerate(raw):
-                claimed[m] = i + 1
-            for i, segment in enumerate(segments):
-                segment.id = i
-    behind: list[tuple[int, Cloud, np.ndarray]] = []  # (segment it was found in, points, mask) of objects behind it
-    for i, (segment, m) in enumerate(zip(segments, raw)):
-        if config.closing_px > 1:
-            m = cv2.morphologyEx(m.astype(np.uint8), cv2.MORPH_CLOSE, close).astype(bool)
-            m &= (claimed == 0) | (claimed == i + 1)
-        if config.grabcut_iterations > 0:
-            depth_mask = m
-            m = grabcut_refine(view.color, m, config.grabcut_iterations, config.grabcut_margin_px,
-                               min_agreement=config.grabcut_min_agreement)
-            m &= (claimed == 0) | (claimed == i + 1)
-            grabbed = m
-            if config.grabcut_keep_dark_px > 0 and config.flat_dark_value > 0:  # GrabCut takes a black tyre for its shadow
-                back = dropped_blobs(view.color, depth_mask, grabbed, min_px=config.grabcut_keep_dark_px,
-                                     dark_value=config.flat_dark_value)
-                m = m | back  # a part of the depth mask, which keeps off the other segments
-            if config.behind_gap > 0 and config.support_gap is not None:
-                pieces = parts_behind(segment.cloud, depth_mask, grabbed, warp.apply_pixels(segment.cloud.pixels, shape),
-                                      table.height(segment.cloud.p_W), view, table.normal_W, config)
-                for piece in pieces:
-                    mask_behind = cv2.morphologyEx(warp.apply_mask(pixels_to_mask(segment.cloud.pixels[piece], shape)).astype(
-                        np.uint8), cv2.MORPH_CLOSE, close) > 0
-                    behind.append((i, segment.cloud.select(piece), mask_behind))
-                    m = m & ~mask_behind
-                if pieces:
-                    segment.cloud = segment.cloud.select(~np.any(pieces, axis=0))
-        segment.mask = m
-        if config.describe:
-            segment.descriptors = describe_object(segment.cloud, table.normal_W, table.offset, view.color, m)
-    taken = np.zeros(shape, dtype=bool)
-    for segment in segments:
-        taken |= segment.mask
-    for i, piece, m in behind:  # its own points' pixels, closed, where no other segment is
-        m &= ~taken & ((claimed == 0) | (claimed == i + 1))
-        segment = Segment(id=len(segments), mask=m, cloud=piece)
-        if config.describe:
-            segment.descriptors = describe_object(piece, table.normal_W, table.offset, view.color, m)
-        segments.append(segment)
-        taken |= m
-    table_seen = warp.apply_mask(pixels_to_mask(cloud.pixels[np.abs(height) < config.flat_table_band], shape))
-    if flat_masks and config.flat_regrow_gap_px >= 0:  # on the table's depth pixels, unwarped, like flat_dark_masks
-        flat_masks = regrow_flat(view.color, flat_masks, on_table, taken, dark_value=config.flat_dark_value,
-                                 grow_px=config.flat_grow_px, gap_px=config.flat_regrow_gap_px)
-    if config.fill_holes:  # descriptors keep the unfilled masks: their colour is the seen object's
-        # a flat object's holes that show the table's own depth are the table (inside a cable coil)
-        filled = fill_enclosed([s.mask for s in segments] + flat_masks,
-                               keep_out=[None] * len(segments) + [table_seen] * len(flat_masks))
-        for segment, m in zip(segments, filled):
-            segment.mask = m
-        flat_masks = filled[len(segments):]
-    for m in flat_masks:
-        flat = cloud.select(m[cloud.pixels[:, 0], cloud.pixels[:, 1]])
-        if robot_mask_fn is not None and len(flat) and np.mean(robot_mask_fn(flat.p_W)) > 0.5:
-            continue  # a dark, low part of the robot (its base), not a flat object
-        segment = Segment(id=len(segments), mask=m, cloud=flat)
-        if config.describe and len(segment.cloud) >= 5:
-            segment.descriptors = describe_object(segment.cloud, table.normal_W, table.offset, view.color, m)
-        segments.append(segment)
+    segments = finish_masks(view, cloud, height, table, segments, warp, config, robot_mask_fn)
     seconds = time.perf_counter() - start
     log.info("segment_scene: %d segments from %d above-table points, depth->colour scale (%.3f, %.3f) shift (%d, %d) px, "
              "in %.2f s", len(segments), len(above), warp.scale_v, warp.scale_u, warp.dv, warp.du, seconds)
