@@ -110,8 +110,8 @@ def test_fast_coarse_search_picks_the_reference_rotation(scene):
     mesh, renderer, crop, X_WO = scene
     rotations = super_fibonacci_rotations(240)
     samples = surface_samples(mesh, 6000, np.random.default_rng(4))
-    # three step halvings (finest step ~1.7 deg), the depth the tolerances below are set for; the
-    # default stops one halving earlier (~3.4 deg: the result lands 7 deg off here, ICP refines it)
+    # three step halvings (finest step ~1.7 deg), the depth the tolerances below are set for (with
+    # two the result lands 7 deg off here)
     config = AlignConfig(local_iterations=3)
     radius_O = float(np.linalg.norm(np.ptp(mesh.bounds, axis=0)) / 2.0)  # the mesh is centred on its box
     runs = {ref: coarse_search(renderer, rotations, crop, 0.12, np.zeros(3), radius_O, config,

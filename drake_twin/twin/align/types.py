@@ -45,7 +45,7 @@ class AlignConfig:
     prefilter_points: int = 6000               # oriented surface samples splatted by the pre-filter
     prefilter_downsample: int = 2              # pre-filter image = render_size / this
     local_top_k: int = 4                       # best grid hypotheses refined by a local rotation search
-    local_iterations: int = 2                  # step halvings of that search (finest step 3.4 deg; ICP refines after)
+    local_iterations: int = 3                  # step halvings of that search (2 measured: -27 % renders, 4 of 30 held-banana / held-foam / sugar-box trials lost)
     silhouette_weight: float = 1.0             # score = w_s IoU - w_d depth residual + w_c colour + w_f features
     depth_weight: float = 0.5
     depth_truncation: float = 0.02             # depth residuals clipped here (m) before averaging
