@@ -73,12 +73,13 @@ def _trials(library: str, held: bool, trials: int, seed: int):
     points = table_i.model_points(true_mesh)
     c_O = (V_O.min(0) + V_O.max(0)) / 2
     sym = table_i.symmetry_transforms(table_i.SYMMETRY[library], c_O)
+    dense_O = table_i.grasp_samples(true_mesh) if held else None
     for trial in range(trials):
         rng = np.random.default_rng([seed, trial, zlib.crc32(library.encode()), int(held)])
         exclude = None
         if held:
             try:
-                X_WO, exclude = table_i.held_pose(world, V_O, rng)
+                X_WO, exclude, _ = table_i.held_pose(world, dense_O, rng)  # the contact prior is off by default
             except RuntimeError:  # no reachable grasp for this trial's random draws: no observation
                 continue
         else:

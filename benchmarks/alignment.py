@@ -157,6 +157,12 @@ def _view(world, rng: np.random.Generator, target: np.ndarray):
     return render_camera(world, "base", rng=rng)
 
 
+def grasp_samples(true_mesh: trimesh.Trimesh) -> np.ndarray:
+    """Dense, evenly spread surface samples of the true mesh (its own frame) that
+    :func:`held_pose` closes the pads on; seeded, so every benchmark draws the same grasps."""
+    return np.asarray(trimesh.sample.sample_surface_even(true_mesh, 20000, seed=1)[0])
+
+
 def held_pose(world, points_O: np.ndarray, rng: np.random.Generator, *, attempts: int = 30):
     """Put the arm at a random reachable grasp and the object between its pads:
     ``(X_WO, exclude_fn, grasp)``. Physical grasp: the object (its dense surface samples
@@ -254,7 +260,7 @@ def run_row(library: str, grasped: bool, trials: int, seed: int, failures: list 
     points = model_points(true_mesh)
     c_O = (V_O.min(0) + V_O.max(0)) / 2
     sym = symmetry_transforms(SYMMETRY[library], c_O)
-    dense_O = np.asarray(trimesh.sample.sample_surface_even(true_mesh, 20000, seed=1)[0]) if grasped else None
+    dense_O = grasp_samples(true_mesh) if grasped else None
     results = {"two_stage": [], "direct": [], "skipped": 0, "unreachable": 0}
     for trial in range(trials):
         rng = np.random.default_rng([seed, trial, zlib.crc32(library.encode()), int(grasped)])

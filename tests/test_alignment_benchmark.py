@@ -213,3 +213,26 @@ def test_table_line_counts_unreachable_held_trials():
                                             "unreachable": 2}, "–")
     cells = [c.strip() for c in line.split("|")]
     assert cells[3] == "1 (+2 unreachable)" and cells[4] == "100.0" and cells[5] == "0.0"  # exact counts
+
+
+def test_speed_benchmark_draws_the_table_i_held_observations():
+    """benchmarks/align_speed.py times the alignment on Table I's own observations: its held
+    draw of a trial is the one alignment.run_row makes (same rng, same grasp samples)."""
+    import sys
+    import zlib
+
+    from drake_twin.world import build_world, load_scenario
+
+    sys.path.insert(0, str(_PATH.parent))
+    try:
+        import align_speed
+    finally:
+        sys.path.remove(str(_PATH.parent))
+    trial, _, mask, X_WO, *_ = next(align_speed._trials("blue_cup", True, 1, 0))
+    world = build_world(load_scenario(bench._scenario("blue_cup", True)))
+    mesh = trimesh.load(world.objects["target"].visual_mesh, force="mesh")
+    rng = np.random.default_rng([0, trial, zlib.crc32(b"blue_cup"), 1])
+    X_expected, _, _ = bench.held_pose(world, bench.grasp_samples(mesh), rng)
+    # the same computation on the same draws: equal up to float error
+    np.testing.assert_allclose(X_WO, X_expected, atol=1e-9)
+    assert mask.any()
