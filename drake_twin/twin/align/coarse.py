@@ -269,17 +269,8 @@ def _spin_search(evaluate, poses: list, scales: list, scores: list, center_O: np
     ranks a wrong turn about the body's axis best, and the right one, 20-30 degrees from
     any grid rotation, is never rendered; turning the best body pose about that axis
     reaches it. Returns the renders spent."""
-    order = np.argsort(-np.asarray(scores))
-    bases: list[int] = []
-    for i in order:
-        if not np.isfinite(scores[i]):
-            break
-        if all(_angle(poses[i][:3, :3], poses[j][:3, :3]) > config.hypothesis_separation for j in bases):
-            bases.append(int(i))
-        if len(bases) == config.spin_top_k:
-            break
     renders, first = 0, len(poses)
-    for i in bases:
+    for i in _distinct_best(poses, scores, config.spin_top_k, config.hypothesis_separation):
         X_VO, s = poses[i], scales[i]
         c_V = X_VO[:3, :3] @ (s * center_O) + X_VO[:3, 3]
         for axis in np.eye(3):
@@ -290,16 +281,8 @@ def _spin_search(evaluate, poses: list, scales: list, scores: list, center_O: np
                 poses.append(X)
                 scales.append(s_k)
                 scores.append(score)
-    new = first + np.argsort(-np.asarray(scores[first:]))[: config.spin_local_top_k]
-    for i in new:
-        if not np.isfinite(scores[i]):
-            continue
-        best, n = _local_search(evaluate, (scores[i], poses[i], scales[i]), center_O, step, config.local_iterations,
-                                [] if reference else optima, reference=reference)
-        renders += n
-        scores[i], poses[i], scales[i] = best
-        optima.append(best[1][:3, :3])
-    return renders
+    return renders + _climb_appended(evaluate, poses, scales, scores, first, config.spin_local_top_k, center_O, step,
+                                     config, optima, reference=reference)
 
 
 def _distinct_best(poses: list, scores: list, k: int, separation: float) -> list[int]:
@@ -311,6 +294,22 @@ def _distinct_best(poses: list, scores: list, k: int, separation: float) -> list
         if all(_angle(poses[i][:3, :3], poses[j][:3, :3]) > separation for j in bases):
             bases.append(int(i))
     return bases
+
+
+def _climb_appended(evaluate, poses: list, scales: list, scores: list, first: int, k: int, center_O: np.ndarray,
+                    step: float, config: AlignConfig, optima: list, *, reference: bool = False) -> int:
+    """Local search (in place) from the ``k`` best hypotheses appended from index ``first`` on;
+    their optima join ``optima``. Returns the renders spent."""
+    renders = 0
+    for i in first + np.argsort(-np.asarray(scores[first:]))[:k]:
+        if not np.isfinite(scores[i]):
+            continue
+        best, n = _local_search(evaluate, (scores[i], poses[i], scales[i]), center_O, step, config.local_iterations,
+                                [] if reference else optima, reference=reference)
+        renders += n
+        scores[i], poses[i], scales[i] = best
+        optima.append(best[1][:3, :3])
+    return renders
 
 
 def _contact_search(evaluate, poses: list, scales: list, scores: list, center_O: np.ndarray, step: float,
@@ -349,15 +348,8 @@ def _contact_search(evaluate, poses: list, scales: list, scores: list, center_O:
         poses.append(X)
         scales.append(s_j)
         scores.append(score)
-    for i in first + np.argsort(-np.asarray(scores[first:]))[: config.contact_local_top_k]:
-        if not np.isfinite(scores[i]):
-            continue
-        best, n = _local_search(evaluate, (scores[i], poses[i], scales[i]), center_O, step, config.local_iterations,
-                                [] if reference else optima, reference=reference)
-        renders += n
-        scores[i], poses[i], scales[i] = best
-        optima.append(best[1][:3, :3])
-    return renders
+    return renders + _climb_appended(evaluate, poses, scales, scores, first, config.contact_local_top_k, center_O, step,
+                                     config, optima, reference=reference)
 
 
 _AXES = np.vstack([np.eye(3), -np.eye(3)])  # +x, +y, +z, -x, -y, -z: axis a's reverse is (a + 3) % 6
