@@ -541,22 +541,28 @@ def test_flat_dark_mask_grows_past_the_table_region():
 # ---------------------------------------------------------------- real M2T2 scene
 
 
-@pytest.mark.needs_data
-def test_real_m2t2_scene_01_iou():
-    if not (data_dir() / "m2t2_real_world" / "01").is_dir():
-        pytest.skip(f"M2T2 real scenes not found under {data_dir()} (set DRAKE_TWIN_DATA)")
+def _segment_m2t2(scene: str):
+    """``(capture, segmentation, IoU per GT object)`` of one M2T2 capture with the default
+    segmenter (the capture's workspace and hand mask); skips when the data is absent."""
     import dataclasses
 
     from drake_twin.perception.real_data import load_m2t2_scene, m2t2_robot_mask_fn, match_masks_iou
 
-    capture = load_m2t2_scene("01")
+    if not (data_dir() / "m2t2_real_world" / scene).is_dir():
+        pytest.skip(f"M2T2 real scenes not found under {data_dir()} (set DRAKE_TWIN_DATA)")
+    capture = load_m2t2_scene(scene)
     cfg = dataclasses.replace(SegmenterConfig(), workspace_W=tuple(capture.workspace_W))
     result = segment_scene(capture.episode.view, cfg, rng=np.random.default_rng(0),
                            robot_mask_fn=m2t2_robot_mask_fn(capture.episode.robot_state.X_WG))
+    return capture, result, match_masks_iou(capture.instance_masks, [s.mask for s in result.segments])
+
+
+@pytest.mark.needs_data
+def test_real_m2t2_scene_01_iou():
+    capture, result, ious = _segment_m2t2("01")
     # the table is z ~ -3 mm in the robot base frame (SOURCE.txt: table at z ~ 0)
     assert np.degrees(np.arccos(result.table.normal_W[2])) < 1.0
     assert abs(result.table.offset) < 0.01
-    ious = match_masks_iou(capture.instance_masks, [s.mask for s in result.segments])
     # measured 0.851 over 8 objects (benchmarks/results/segmentation.md); 0.05 margin
     # for GrabCut / RANSAC differences across OpenCV and BLAS builds
     assert np.mean(list(ious.values())) > 0.80, ious
@@ -576,17 +582,7 @@ def test_real_m2t2_scene_01_iou():
 
 @pytest.mark.needs_data
 def test_real_m2t2_scene_00_cable_past_the_table_edge():
-    if not (data_dir() / "m2t2_real_world" / "00").is_dir():
-        pytest.skip(f"M2T2 real scenes not found under {data_dir()} (set DRAKE_TWIN_DATA)")
-    import dataclasses
-
-    from drake_twin.perception.real_data import load_m2t2_scene, m2t2_robot_mask_fn, match_masks_iou
-
-    capture = load_m2t2_scene("00")
-    cfg = dataclasses.replace(SegmenterConfig(), workspace_W=tuple(capture.workspace_W))
-    result = segment_scene(capture.episode.view, cfg, rng=np.random.default_rng(0),
-                           robot_mask_fn=m2t2_robot_mask_fn(capture.episode.robot_state.X_WG))
-    ious = match_masks_iou(capture.instance_masks, [s.mask for s in result.segments])
+    capture, result, ious = _segment_m2t2("00")
     # the cable coil behind the mustard bottle lies mostly past the table's depth region;
     # flat_grow_px follows its dark pixels there: measured 0.504 (0.276 without); the second
     # growth after GrabCut (flat_regrow_gap_px) reaches the strands beside the bottle: 0.583.
@@ -598,17 +594,7 @@ def test_real_m2t2_scene_00_cable_past_the_table_edge():
 
 @pytest.mark.needs_data
 def test_real_m2t2_scene_03_touching_objects_are_cut():
-    if not (data_dir() / "m2t2_real_world" / "03").is_dir():
-        pytest.skip(f"M2T2 real scenes not found under {data_dir()} (set DRAKE_TWIN_DATA)")
-    import dataclasses
-
-    from drake_twin.perception.real_data import load_m2t2_scene, m2t2_robot_mask_fn, match_masks_iou
-
-    capture = load_m2t2_scene("03")
-    cfg = dataclasses.replace(SegmenterConfig(), workspace_W=tuple(capture.workspace_W))
-    result = segment_scene(capture.episode.view, cfg, rng=np.random.default_rng(0),
-                           robot_mask_fn=m2t2_robot_mask_fn(capture.episode.robot_state.X_WG))
-    ious = match_masks_iou(capture.instance_masks, [s.mask for s in result.segments])
+    capture, result, ious = _segment_m2t2("03")
     # the cheez-it box, the yellow cup in front of it and the bowl touching the cup are one
     # depth cluster; the colour-and-crease split cuts them (0 for the cup before it).
     # Measured 0.934 / 0.962 / 0.978 (the bowl's inside, without depth, is a hole the
