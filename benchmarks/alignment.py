@@ -85,7 +85,11 @@ def generated_mesh(mesh: trimesh.Trimesh, rng: np.random.Generator) -> tuple[tri
     c_O, extent = (lo + hi) / 2.0, float(np.max(hi - lo))
     # Low-poly meshes (a 12-triangle box) are subdivided first: smoothing 8 corner
     # vertices would shrink the box into a blob instead of rounding its edges.
-    vertices, faces = trimesh.remesh.subdivide_to_size((mesh.vertices - c_O) / extent, mesh.faces, max_edge=0.05)
+    # The surface is welded first: a textured OBJ loads split along its UV seams (a box
+    # as 6 loose faces, the foam brick as 12 pieces), and smoothing loose pieces pulls
+    # their borders apart into cracks a generator's output does not have.
+    welded = trimesh.Trimesh((mesh.vertices - c_O) / extent, mesh.faces, process=True)
+    vertices, faces = trimesh.remesh.subdivide_to_size(welded.vertices, welded.faces, max_edge=0.05)
     o3 = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(vertices), o3d.utility.Vector3iVector(faces))
     target = int(min(3000, max(200, 0.4 * len(faces))))
     o3 = o3.simplify_quadric_decimation(target).filter_smooth_laplacian(1)

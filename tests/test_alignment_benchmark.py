@@ -94,6 +94,21 @@ def test_generated_mesh_is_unit_scale_and_recentred():
     assert abs(np.max(gen.extents) - 1.0) < 0.05 and np.abs(gen.bounds.mean(axis=0)).max() < 0.03
 
 
+def test_generated_mesh_of_a_seam_split_box_has_no_cracks():
+    # a textured OBJ loads split along its UV seams: here every triangle of a box loose
+    box = trimesh.creation.box((0.2, 0.15, 0.1))
+    loose = trimesh.Trimesh(box.vertices[box.faces.ravel()], np.arange(36).reshape(-1, 3), process=False)
+    assert len(loose.split(only_watertight=False)) == 12
+    gen, _, _ = bench.generated_mesh(loose, np.random.default_rng(0))
+    # welded before it is remeshed and smoothed: one closed surface, as a generator outputs
+    # (unwelded, the smoothing pulled the pieces apart: 12 of them and a view into the box)
+    assert len(gen.split(only_watertight=False)) == 1 and gen.is_watertight
+    # the volume of the unit-scale box (1 x 0.75 x 0.5 = 0.375) less the smoothing's rounding
+    # of the edges and corners, +-3 % anisotropic scale: within 20 % (measured 0.320; unwelded
+    # the pieces enclosed 0.171)
+    assert gen.volume == pytest.approx(0.375, rel=0.2)
+
+
 @pytest.fixture
 def bop_folder(tmp_path):
     """A rendered BOP-like frame of a 12 x 8 x 5 cm box 0.6 m from the camera."""
