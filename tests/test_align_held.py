@@ -65,10 +65,11 @@ def test_coarse_occlusion_keeps_the_hidden_part_out_of_the_score(scene):
     assert not occluded_pixels(_render(renderer, crop, X_near), occluded, on).any()
 
 
-def test_prefilter_occlusion_matches_its_reference_and_never_lowers_a_score(scene):
-    """The fast pre-filter and its float64 reference agree with the occlusion term too; the
-    term only takes rendered, not-observed pixels out of the IoU's union (the residual is
-    over pixels both see), so no hypothesis scores lower with it."""
+def test_prefilter_occlusion_matches_its_reference_and_ranks_the_truth_first(scene):
+    """The fast pre-filter and its float64 reference agree with the occlusion term too. The
+    term takes rendered, not-observed pixels behind a nearer surface out of the IoU's union
+    and, as the rendered search does, out of the area + centroid correction: the hidden half
+    no longer drags the hypothesis's centroid and scale, so the true rotation scores best."""
     mesh, X_WO, crop, occluded, _ = scene
     config = AlignConfig(coarse_occlusion=True)
     samples = surface_samples(mesh, 6000, np.random.default_rng(0))
@@ -84,8 +85,11 @@ def test_prefilter_occlusion_matches_its_reference_and_never_lowers_a_score(scen
     np.testing.assert_allclose(fast, reference, atol=0.02)
     blind = splat_scores(samples, rotations, occluded, p_VO, SCALE, m_o,
                          dataclasses.replace(config, coarse_occlusion=False))
-    assert np.all(fast >= blind - 1e-12)  # exact: a smaller union, the same intersection and residual
-    assert np.any(fast > blind + 1e-3)  # and the hidden half does lie behind the nearer surface for some
+    # the true rotation (index 0): measured 0.728 with the term, 0.090 without (its hidden
+    # half pulled the centroid correction behind the plate); first of the 10 by >= 0.1
+    # (measured margin 0.42 over the next)
+    assert fast[0] > blind[0] + 0.3, (fast[0], blind[0])
+    assert fast[0] > np.max(fast[1:]) + 0.1, fast
 
 
 def test_spin_search_turns_about_the_box_axes_through_the_centre():

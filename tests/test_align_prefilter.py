@@ -167,3 +167,40 @@ def test_vectorised_rotation_set_equals_the_per_quaternion_formula():
     np.testing.assert_allclose(_rotations_from_quaternions(q), expected, rtol=0, atol=1e-14)
     with pytest.raises(DrakeTwinError, match="finite, non-zero norm"):
         _rotations_from_quaternions(np.zeros((2, 4)))
+
+
+def test_prefilter_ranks_a_hollow_cup_like_the_renders():
+    """The area + centroid correction uses the samples a render would show: a cup's inner
+    wall faces the camera but is hidden behind its outer wall, and a centroid of every facing
+    sample placed the hypothesis too deep (Table I's held mug: rank correlation with the
+    rendered scores 0.08, its best rendered hypothesis pre-filter rank 198 of 240)."""
+    from scipy.stats import spearmanr
+
+    from drake_twin.twin.align.coarse import _evaluate
+
+    wall = trimesh.creation.annulus(r_min=0.40, r_max=0.5, height=1.0, sections=48)
+    bottom = trimesh.creation.cylinder(radius=0.45, height=0.1, sections=48, transform=make_transform(None, [0, 0, -0.45]))
+    handle = trimesh.creation.box((0.12, 0.3, 0.6), transform=make_transform(None, [0, 0.6, 0]))
+    mesh = trimesh.util.concatenate([wall, bottom, handle]).subdivide()
+    mesh = trimesh.Trimesh(mesh.vertices - mesh.bounds.mean(axis=0), mesh.faces)
+    renderer, config, rotations = MeshRenderer(mesh), AlignConfig(), super_fibonacci_rotations(240)
+    radius = float(np.linalg.norm(mesh.extents) / 2)
+    samples = surface_samples(mesh, 6000, np.random.default_rng(1))
+    correlations = []
+    for seed in range(6):
+        rng = np.random.default_rng(seed)
+        X_WC = look_at([0.5, 0.3, 0.45], [0.0, 0.0, 0.0])
+        X_WO = make_transform(rotation_from_axis_angle(rng.normal(size=3), rng.uniform(0, np.pi)))
+        depth = renderer.render_depth(invert(X_WO) @ X_WC, K, scale=0.1)
+        obs = Observation(np.isfinite(depth), CameraView(np.zeros((240, 320, 3), np.uint8), depth,
+                                                         CameraInfo(K, X_WC))).validated()
+        crop = make_crop(obs, obs.p_WP, (160, 120), 1.5, None)
+        p_VO, m_o = _placement(crop, rotations, 0.1, np.zeros(3), radius)
+        A_o = np.count_nonzero(crop.mask & ~crop.ignore)
+        rendered = [_evaluate(renderer, crop, R, p, 0.1, radius, m_o, A_o, 1, config)[0] for R, p in zip(rotations, p_VO)]
+        splats = splat_scores(samples, rotations, crop, p_VO, 0.1, m_o, config)
+        correlations.append(spearmanr(splats, rendered).correlation)
+    # mean Spearman correlation over 6 random poses: measured 0.455 (0.11-0.71); with the
+    # centroid of every facing sample 0.221. 0.35 leaves room for pixel-rounding differences
+    # and still fails the old formulation.
+    assert np.mean(correlations) > 0.35, correlations

@@ -9,6 +9,9 @@ the mask holds only the object's visible pixels; 1 mm depth noise.
 
 from __future__ import annotations
 
+import dataclasses
+
+import cv2
 import numpy as np
 import pytest
 import trimesh
@@ -56,7 +59,8 @@ def test_model_partial_leaves_out_what_the_plate_hides(scene):
     crop = make_crop(obs, obs.p_WP, config.refine_render_size, config.crop_margin, None)
     renderer, radius = MeshRenderer(mesh), float(np.linalg.norm(EXTENTS) / 2)
     p_all, _ = _model_partial(renderer, crop, X_WO, SCALE, radius)
-    p_off, _ = _model_partial(renderer, crop, X_WO, SCALE, radius, AlignConfig(refine_occlusion=False))
+    p_off, _ = _model_partial(renderer, crop, X_WO, SCALE, radius,
+                              AlignConfig(refine_occlusion=False, refine_mask_dropouts=False))
     p_shown, _ = _model_partial(renderer, crop, X_WO, SCALE, radius, config)
     assert len(p_off) == len(p_all)
     # the plate hides a good part of the box: measured 4475 of 14747 points left out
@@ -75,3 +79,39 @@ def test_two_stage_scale_of_the_hidden_box(scene):
     # three seeds; with refine_occlusion off 0.849 of the scale and 15 mm off, every seed)
     assert abs(result.scale / SCALE - 1.0) < 0.03, result.scale / SCALE
     assert np.linalg.norm(result.X_WO[:3, 3] - X_WO[:3, 3]) < 0.005
+
+
+def test_sensor_dropouts_at_an_occluder_edge_are_not_compared(scene):
+    """A depth sensor drops the pixels on both sides of an occluder's edge (the world's
+    noise model: 1 px each side of a depth jump; here the plate's, as a finger's in the
+    held rows), while the mask still holds the object's. Those outside the mask may be object
+    or background: not compared (make_crop's dropout band); those inside have no observed
+    point: the model's cloud leaves them out too (AlignConfig.refine_mask_dropouts). So the
+    bounding-box scale compares like with like."""
+    mesh, X_WO, obs = scene
+    plate = (np.isfinite(obs.view.depth) & ~obs.mask).astype(np.uint8)
+    kernel = np.ones((3, 3), np.uint8)
+    edge = cv2.dilate(plate, kernel).astype(bool) & ~cv2.erode(plate, kernel).astype(bool)
+    depth = np.where(edge, np.nan, obs.view.depth).astype(np.float32)
+    dropped = Observation(obs.mask, dataclasses.replace(obs.view, depth=depth)).validated()
+    renderer, radius = MeshRenderer(mesh), float(np.linalg.norm(EXTENTS) / 2)
+    ratios = {}
+    for name, config in (("on", AlignConfig()), ("off", AlignConfig(occluder_dropout_px=0, refine_mask_dropouts=False))):
+        crop = make_crop(dropped, dropped.p_WP, config.refine_render_size, config.crop_margin, None,
+                         dropout_px=config.occluder_dropout_px)
+        p_model, _ = _model_partial(renderer, crop, X_WO, SCALE, radius, config)
+        ratios[name] = bbox_scale_ratio(p_model, dropped.p_WP)
+    # at the true pose: measured ratio 1.004 with both rules, 0.973 without (the model's cloud
+    # reaches into the dropped band); 2 % is the first test's 1 mm noise allowance
+    assert abs(ratios["on"] - 1.0) < 0.02 and ratios["off"] < 0.98, ratios
+    errors = {name: abs(align_two_stage(mesh, dropped, config, rng=np.random.default_rng(0)).scale / SCALE - 1.0)
+              for name, config in (("on", AlignConfig()),
+                                   ("off", AlignConfig(occluder_dropout_px=0, refine_mask_dropouts=False)))}
+    # the two-stage scale, seeds 0-2: 2.3-2.5 % off with the rules, 4.2-8.6 % without; within the
+    # first test's 3 % and at least 1 % nearer than without
+    assert errors["on"] < 0.03 and errors["on"] < errors["off"] - 0.01, errors
+
+
+def test_dropout_band_width_is_checked():
+    with pytest.raises(ValueError, match="occluder_dropout_px must be >= 0"):
+        AlignConfig(occluder_dropout_px=-1.0)

@@ -30,6 +30,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import cv2
 import numpy as np
 
 from drake_twin.geometry import CameraIntrinsics, invert, make_transform, rotation_from_axis_angle, transform_points
@@ -66,9 +67,17 @@ class CropView:
 
 
 def make_crop(obs: Observation, p_WP: np.ndarray, size: tuple[int, int], margin: float,
-              exclude_fn: ExcludeFn | None) -> CropView:
+              exclude_fn: ExcludeFn | None, *, dropout_px: float = 2.0) -> CropView:
     """Resample ``obs`` into a virtual camera looking at the centroid of ``p_WP`` (the
-    object's cloud, robot points already removed) with ``size = (w, h)`` pixels."""
+    object's cloud, robot points already removed) with ``size = (w, h)`` pixels.
+    Ignored (not compared): the robot's pixels, those outside the Episode image, and the
+    pixels without depth outside the mask within ``dropout_px`` Episode-camera pixels of an
+    occluder's (the robot's, or a surface outside the mask nearer than the object's median
+    depth). A depth sensor drops an occluder's silhouette edge; next to a finger that band
+    may be the object or the background. Compared, a model rendered there counted as seen
+    where nothing was (held rows of Table I: with the object's own dropouts, the model's
+    partial cloud reached past the observed one, bbox scale 0.97-0.98 of the truth on
+    average, 0.85 at worst; both rules: 0.996-0.998, lowest 0.977)."""
     view = obs.view
     K = view.intrinsics
     X_CW = invert(view.X_WC)
@@ -101,9 +110,17 @@ def make_crop(obs: Observation, p_WP: np.ndarray, size: tuple[int, int], margin:
     if exclude_fn is not None and has_depth.any():
         p_W = transform_points(view.X_WC, p_C[has_depth])
         robot[has_depth] = np.asarray(exclude_fn(p_W), dtype=bool).reshape(-1)
+    ignore = robot | ~inside
+    if dropout_px > 0:
+        with np.errstate(invalid="ignore"):
+            occluder = robot | (~mask & has_depth & (depth_V < np.nanmedian(np.where(mask, depth_V, np.nan))))
+        if occluder.any():
+            r = int(np.ceil(dropout_px * f / K.fx))  # crop pixels per Episode-camera pixel: f / fx
+            near = cv2.dilate(occluder.astype(np.uint8), np.ones((2 * r + 1, 2 * r + 1), np.uint8)).astype(bool)
+            ignore |= near & ~has_depth & ~mask
     color = np.asarray(view.color)[vo, uo]
     X_WV = view.X_WC @ make_transform(R_CV)
-    return CropView(K_V, X_WV, mask & ~robot, depth_V, robot | ~inside, color, rays_V)
+    return CropView(K_V, X_WV, mask & ~robot, depth_V, ignore, color, rays_V)
 
 
 def occluded_pixels(depth_r: np.ndarray, crop: CropView, config: AlignConfig) -> np.ndarray:

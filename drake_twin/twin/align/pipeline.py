@@ -68,14 +68,18 @@ def _model_partial(renderer: MeshRenderer, crop: CropView, X_WO: np.ndarray, sca
     and the rendered depth. With ``occlusion`` (a config with ``refine_occlusion``) the cloud
     leaves out the pixels behind a nearer observed surface that is not the object
     (:func:`occluded_pixels`): the camera cannot have seen them, so the observed cloud has no
-    partner for them (they shrank the bbox scale of held objects by 10-20 %)."""
+    partner for them (they shrank the bbox scale of held objects by 10-20 %). With
+    ``refine_mask_dropouts`` it also leaves out the object's pixels the sensor returned no
+    depth for (the observed cloud has no points there either; they line a finger's edge)."""
     X_VO = invert(crop.X_WV) @ X_WO
     z = float(X_VO[2, 3])
     depth = renderer.render_depth(invert(X_VO), crop.intrinsics, scale=scale, near=max(1e-3, z - 3 * scale * radius_O),
                                   far=z + 3 * scale * radius_O)
     shown = depth
     if occlusion is not None and occlusion.refine_occlusion:
-        shown = np.where(occluded_pixels(depth, crop, occlusion), np.nan, depth)
+        shown = np.where(occluded_pixels(depth, crop, occlusion), np.nan, shown)
+    if occlusion is not None and occlusion.refine_mask_dropouts:
+        shown = np.where(crop.mask & ~np.isfinite(crop.depth), np.nan, shown)
     return transform_points(crop.X_WV, crop_points(crop, shown, observed=False)), depth
 
 
@@ -174,7 +178,8 @@ def align_two_stage(mesh: trimesh.Trimesh, observation: Observation, config: Ali
     timings["setup"] = time.perf_counter() - start
 
     t = time.perf_counter()
-    crop = make_crop(obs, p_WP, config.render_size, config.crop_margin, exclude_fn)
+    crop = make_crop(obs, p_WP, config.render_size, config.crop_margin, exclude_fn,
+                     dropout_px=config.occluder_dropout_px)
     rotations = super_fibonacci_rotations(config.num_rotations)
     samples = surface_samples(mesh, config.prefilter_points, rng) if config.prefilter_top_k > 0 else None
     contact_points = None
@@ -187,7 +192,8 @@ def align_two_stage(mesh: trimesh.Trimesh, observation: Observation, config: Ali
               coarse.score, coarse.scale, timings["coarse"])
 
     t = time.perf_counter()
-    crop_hi = make_crop(obs, p_WP, config.refine_render_size, config.crop_margin, exclude_fn)
+    crop_hi = make_crop(obs, p_WP, config.refine_render_size, config.crop_margin, exclude_fn,
+                        dropout_px=config.occluder_dropout_px)
     voxel = auto_voxel(p_WP, config)
     # Refine the best few distinct hypotheses fully, and the best one turned about its
     # box axes, and keep the one whose re-rendered view agrees best with the observation

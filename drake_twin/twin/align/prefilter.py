@@ -14,8 +14,12 @@ pre-filter only ranks; the ``prefilter_top_k`` best are then rendered and scored
 Speed (:func:`splat_scores`): every array is laid out ``(hypotheses, points)`` in
 float32 and the back-face test needs no rotated normals — for ``P = R (s p) + t``,
 ``(R n) . P = s (n . p) + n . (R^T t)``, one ``(points, 3) @ (3, hypotheses)``
-product. The first pass needs only the silhouette area, so it marks pixels in a
-boolean image instead of z-buffering. No product goes through BLAS (see :func:`_contract`).
+product. The first pass z-buffers only the samples a render would show in the compared
+pixels (not robot, not behind a nearer non-object surface): the area and the centroid of
+the correction are those of the samples on top of their pixel, as a render's are (the
+centroid of every facing sample put a hollow mug's inner wall into it and the hypothesis
+too deep: Table I's held mug, rank correlation with the rendered scores 0.08 -> 0.61).
+No product goes through BLAS (see :func:`_contract`).
 :func:`_splat_scores_reference` is the plain
 float64 formulation, kept as the test oracle and the benchmark's baseline.
 """
@@ -73,11 +77,18 @@ def splat_scores(samples: tuple[np.ndarray, np.ndarray], rotations: np.ndarray, 
         NP = sp_dot_n + _contract(np.einsum("rji,rj->ri", R, t), nT)         # (r, n): (R n) . P
         facing = NP < 0.0
         u, v, keep = _project(P, facing, fx, fy, cx, cy, w, h)
-        seen = np.zeros(r * h * w, dtype=bool)
-        seen[(np.arange(r)[:, None] * (h * w) + v * w + u)[keep]] = True
-        A_r = np.maximum(np.count_nonzero(seen.reshape(r, h * w) & valid_f, axis=1), 1)
-        # one centroid + area correction, as the rendered search's first one
-        F = facing.astype(np.float32)
+        pixel = v * w + u
+        keep &= valid_f[pixel]
+        if config.coarse_occlusion:  # as the rendered search: hidden behind a non-object surface is not area
+            keep &= ~(~observed_f[pixel] & (seen_f[pixel] < P[:, 2, :] - tau))
+        index = (np.arange(r)[:, None] * (h * w) + pixel)
+        zbuf = np.full(r * h * w, np.inf, dtype=np.float32)
+        np.minimum.at(zbuf, index[keep], P[:, 2, :][keep])
+        A_r = np.maximum(np.count_nonzero(np.isfinite(zbuf).reshape(r, h * w), axis=1), 1)
+        # one centroid + area correction, as the rendered search's first one: the centroid of
+        # the samples on top of their pixel's z-buffer (a mug's inner wall is not seen)
+        keep &= P[:, 2, :] <= zbuf[index] + tau
+        F = keep.astype(np.float32)
         m_r = np.einsum("rin,rn->ri", P, F) / np.maximum(F.sum(axis=1), 1.0)[:, None]
         k = np.clip(np.sqrt(A_o / A_r) * m_o32[2] / np.maximum(m_r[:, 2], 1e-6), 0.7, 1.4).astype(np.float32)
         shift = m_o32 - k[:, None] * m_r                                     # P' = k P + shift
@@ -175,10 +186,24 @@ def _splat_scores_reference(samples, rotations, crop, p_VO, scale0, m_o, config,
     for start in range(0, len(rotations), chunk):
         R = rotations[start:start + chunk]
         N, P = _rotate(R, n_O), _rotate(R, scale0 * p_O) + p_VO[start:start + chunk, None, :]
-        seen = np.isfinite(_splat(P, N, K, w, h)) & valid
-        A_r = np.maximum(np.count_nonzero(seen, axis=(1, 2)), 1)
-        facing = ((N * P).sum(axis=2) < 0.0)[..., None]
-        m_r = (P * facing).sum(axis=1) / np.maximum(facing.sum(axis=1), 1)
+        # the samples a render would show in the compared pixels: facing, in a valid pixel, not
+        # behind a nearer non-object surface (coarse_occlusion), on top of their pixel's z-buffer
+        z = P[..., 2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            u = np.rint(K[0] * P[..., 0] / z + K[2])
+            v = np.rint(K[1] * P[..., 1] / z + K[3])
+        keep = ((N * P).sum(axis=2) < 0.0) & (z > 0) & (u >= 0) & (u < w) & (v >= 0) & (v < h)
+        u, v = np.where(keep, u, 0).astype(np.int64), np.where(keep, v, 0).astype(np.int64)
+        keep &= valid[v, u]
+        if config.coarse_occlusion:
+            with np.errstate(invalid="ignore"):
+                keep &= ~(~observed[v, u] & (depth_o[v, u] < z - config.depth_truncation))
+        index = np.arange(len(R))[:, None] * (h * w) + v * w + u
+        zbuf = np.full(len(R) * h * w, np.inf)
+        np.minimum.at(zbuf, index[keep], z[keep])
+        A_r = np.maximum(np.count_nonzero(np.isfinite(zbuf).reshape(len(R), -1), axis=1), 1)
+        shown = (keep & (z <= zbuf[index] + config.depth_truncation))[..., None]
+        m_r = (P * shown).sum(axis=1) / np.maximum(shown.sum(axis=1), 1)
         k = np.clip(np.sqrt(A_o / A_r) * m_o[2] / np.maximum(m_r[:, 2], 1e-6), 0.7, 1.4)
         P = m_o + k[:, None, None] * (P - m_r[:, None, :])
         out[start:start + chunk] = _score(_splat(P, N, K, w, h), observed, valid, depth_o, config)

@@ -40,6 +40,8 @@ class AlignConfig:
     render_size: tuple[int, int] = (160, 120)  # coarse renders (width, height), pixels
     refine_render_size: tuple[int, int] = (320, 240)  # model-side partial cloud renders
     crop_margin: float = 1.5                   # virtual crop camera's field / object's angular size
+    occluder_dropout_px: float = 2.0           # Episode-camera pixels without depth this near an occluder's (robot,
+    # nearer surface) are not compared (a sensor drops an occluder's edge: object or background; make_crop)
     coarse_corrections: int = 1                # centroid + silhouette-area scale corrections per hypothesis
     prefilter_top_k: int = 24                  # hypotheses rendered after the point-splat pre-filter; 0 = all
     prefilter_points: int = 6000               # oriented surface samples splatted by the pre-filter
@@ -71,6 +73,7 @@ class AlignConfig:
     selection_color_source: Literal["texture", "render"] = "texture"  # selection colour: the texture at the shown
     # surface (hue + grey print, select.texture_agreement) or the lit render's grey print (select.color_agreement)
     refine_occlusion: bool = True              # refinement: model pixels behind a nearer non-object surface left out
+    refine_mask_dropouts: bool = True          # refinement: model pixels in the mask without observed depth left out
     direct_points: int = 5000                  # surface samples of the whole mesh in the direct baseline
     coarse_occlusion: bool = True              # coarse + pre-filter: rendered pixels behind a nearer non-object surface are not compared
     spin_hypotheses: int = 0                   # coarse: best hypotheses also turned 360/n deg steps about each box axis; 0 = off
@@ -95,6 +98,8 @@ class AlignConfig:
             w, h = getattr(self, name)
             if w < 16 or h < 16:
                 raise ValueError(f"{name} must be at least 16x16 pixels, got {w}x{h}")
+        if self.occluder_dropout_px < 0:
+            raise ValueError(f"occluder_dropout_px must be >= 0 Episode-camera pixels, got {self.occluder_dropout_px}")
         if self.crop_margin < 1.0:
             raise ValueError(f"crop_margin must be >= 1 (the crop must contain the object), got {self.crop_margin}")
         if self.depth_truncation <= 0:
