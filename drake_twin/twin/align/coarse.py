@@ -17,8 +17,9 @@ behind a nearer observed surface that is not the object (an arm link the exclusi
 do not cover, another object) are occluded, not wrong: they leave the IoU's union and the
 silhouette-area correction (:func:`occluded_pixels`; the pre-filter does the same). On the
 held mug of Table I this took the coarse stage's best hypothesis within 0.15 of the
-diameter (MSSD) from 1 to 3 of 9 draws at the same render count. Colour (textured meshes)
-and DINOv2 features re-rank the ``appearance_top_k`` best. ``spin_hypotheses`` (off by
+diameter (MSSD) from 1 to 3 of 9 draws at the same render count. DINOv2 features (and,
+with ``color_weight`` > 0, colour of textured meshes; off by default) re-rank the
+``appearance_top_k`` best. ``spin_hypotheses`` (off by
 default, :func:`_spin_search`) also turns the best hypotheses about their box axes. With a
 grasp (``contact``: a held object, :mod:`~drake_twin.twin.align.contact`) the best
 hypotheses' turns about the closing axis and their box axes are first scored by the cheap

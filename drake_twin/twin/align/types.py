@@ -51,7 +51,8 @@ class AlignConfig:
     silhouette_weight: float = 1.0             # score = w_s IoU - w_d depth residual + w_c colour + w_f features
     depth_weight: float = 0.5
     depth_truncation: float = 0.02             # depth residuals clipped here (m) before averaging
-    color_weight: float = 0.2                  # used only when the mesh has a texture
+    color_weight: float = 0.0                  # coarse colour re-rank of textured meshes; off: at 0.2 it changed none of
+    # Table I's 140 outcomes (dd65223) for 16 colour + 16 depth renders (~0.07 s); colour decides at the selection
     features: Literal["offline", "dinov2"] = "offline"
     feature_weight: float = 1.0                # weight of the DINOv2 cosine similarity
     dinov2_weights: pathlib.Path | None = None  # TorchScript file or Hugging Face folder of DINOv2
