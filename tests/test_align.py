@@ -160,6 +160,22 @@ def test_renderer_scale_equals_a_scaled_mesh(meshes):
     assert both.sum() > 500 and np.abs(a[both] - b[both]).max() < 1e-4
 
 
+def test_renderer_takes_a_thin_depth_range_far_away():
+    """A registration outlier once put a 4 cm twin 130 m from the camera: its clipping range
+    (+-3 object radii) is 1e-4 of the distance, and a depth range shrunk by a relative factor
+    turned inside out (a Table II trial crashed). The depth range is now shrunk by a fraction of
+    the clipping span, so any near < far renders."""
+    box = trimesh.creation.box((2.0, 2.0, 2.0))
+    X_OC = make_transform(None, [0.0, 0.0, -130.0])  # camera 130 m from the box's centre, along +z
+    # +-5 mm about its near face at 129 m: 7.7e-5 of the distance (the old near x 1.0001 >
+    # far x 0.9999 here)
+    depth = MeshRenderer(box).render_depth(X_OC, INTRINSICS, near=128.995, far=129.005)
+    # the 2 m face spans ~4.5 px at 129 m (f ~290 px): seen, at its depth within the 1 cm
+    # range's quantisation
+    seen = np.isfinite(depth)
+    assert seen.sum() >= 9 and np.all(np.abs(depth[seen] - 129.0) < 0.005), (seen.sum(), depth[seen])
+
+
 def test_super_fibonacci_covers_so3():
     R = super_fibonacci_rotations(240)
     assert np.allclose(np.einsum("nij,nkj->nik", R, R), np.eye(3), atol=1e-9)  # proper rotations

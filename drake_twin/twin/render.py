@@ -136,7 +136,8 @@ class MeshRenderer:
                               intrinsics.cx, intrinsics.cy)
             core = RenderCameraCore(_RENDERER_NAME, info, ClippingRange(near, far), RigidTransform())
             if kind == "depth":
-                self._cameras[key] = DepthRenderCamera(core, DepthRange(near * 1.0001, far * 0.9999))
+                span = 1e-4 * (far - near)  # strictly inside the clipping range, however far away
+                self._cameras[key] = DepthRenderCamera(core, DepthRange(near + span, far - span))
             else:
                 self._cameras[key] = ColorRenderCamera(core, False)
             if len(self._cameras) > 64:  # a long-lived renderer must not grow without bound

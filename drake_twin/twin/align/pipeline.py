@@ -136,6 +136,8 @@ def _refine(renderer: MeshRenderer, crop_hi, p_WP: np.ndarray, X_WO: np.ndarray,
             X_candidate = candidate.T_W @ X_WO
             if (invert(crop_hi.X_WV) @ X_candidate)[2, 3] + 3 * scale * radius_O <= 1e-3:
                 continue  # a registration outlier that puts the object behind the camera: nothing to render
+            if np.linalg.norm(X_candidate[:3, 3] - p_WP.mean(axis=0)) > 10 * scale * radius_O:
+                continue  # an outlier that moves the object several sizes away from what was seen
             _, depth = _model_partial(renderer, crop_hi, X_candidate, scale, radius_O)
             candidate_score = score_depth(depth, crop_hi, config)
             if candidate_score > best_score:
