@@ -27,6 +27,7 @@ from drake_twin.twin.align.coarse import (CropView, coarse_search, crop_points, 
 from drake_twin.twin.align.prefilter import surface_samples
 from drake_twin.twin.align.refine import auto_voxel, bbox_scale_ratio, evaluate, register, sorted_extents
 from drake_twin.twin.align.rotations import super_fibonacci_rotations
+from drake_twin.twin.align.spin import spin_search, symmetry_axes
 from drake_twin.twin.align.select import (TextureSampler, box_turn_seeds, color_agreement, texture_agreement,
                                           view_score)
 from drake_twin.twin.align.types import (AlignConfig, AlignmentError, AlignmentResult, Observation, as_exclude_fn,
@@ -146,6 +147,41 @@ def _refine(renderer: MeshRenderer, crop_hi, p_WP: np.ndarray, X_WO: np.ndarray,
     return X_WO, float(scale), float(best_score)
 
 
+def _axis_spins(renderer: MeshRenderer, crop, crop_hi, p_WP: np.ndarray, refined: list, points_O: np.ndarray,
+                center_O: np.ndarray, radius_O: float, voxel: float, config: AlignConfig, rng: np.random.Generator,
+                sampler) -> list:
+    """Refined poses ``(X_WO, scale, score)`` found by turning the ``axis_spin_top_k`` best
+    of ``refined`` about the mesh's near-symmetry axes (:mod:`~drake_twin.twin.align.spin`):
+    the ``axis_spin_keep`` best turns by the selection score in the coarse ``crop`` (a
+    quarter of ``crop_hi``'s pixels: ~5 instead of ~20 ms), each ICP-refined (the turn
+    puts a hidden handle where it may be; ICP fits what of it shows) and scored again. One
+    spin per family: a pose whose axis line lies where an already-spun pose's does (same
+    sense within 10 degrees, within a tenth of the radius) is a turn of it; its upside-down
+    flip is not."""
+    axes = symmetry_axes(points_O[:3000], center_O, radius_O, tolerance=config.axis_spin_tolerance)
+    found, lines = [], []
+    one_round = dataclasses.replace(config, refine_rounds=1)
+    for X_WO, scale, score in sorted(refined, key=lambda r: -r[2]):
+        if len(lines) >= config.axis_spin_top_k * len(axes) or not np.isfinite(score):
+            break
+        for axis in axes:
+            direction = X_WO[:3, :3] @ axis.axis_O
+            point = transform_points(X_WO, scale * axis.point_O[None])[0]
+            if any(direction @ d > np.cos(np.radians(10.0))
+                   and np.linalg.norm(np.cross(point - p, d)) < 0.1 * scale * radius_O for d, p in lines):
+                continue
+            lines.append((direction, point))
+            turns = spin_search(lambda X: _selection_score(renderer, crop, X, scale, radius_O, config, sampler),
+                                X_WO, scale, axis, config.axis_spin_steps, config.axis_spin_keep)
+            for X, _ in turns:
+                try:
+                    X, s, _ = _refine(renderer, crop_hi, p_WP, X, scale, radius_O, voxel, one_round, rng, ransac=False)
+                except AlignmentError:
+                    continue
+                found.append((X, s, _selection_score(renderer, crop_hi, X, s, radius_O, config, sampler)))
+    return found
+
+
 def align_two_stage(mesh: trimesh.Trimesh, observation: Observation, config: AlignConfig | None = None, *,
                     rng: np.random.Generator, exclude_fn=None, X_WG: np.ndarray | None = None,
                     renderer: MeshRenderer | None = None, features=None,
@@ -233,6 +269,10 @@ def align_two_stage(mesh: trimesh.Trimesh, observation: Observation, config: Ali
             refined[i] = (X, s, _selection_score(renderer, crop_hi, X, s, radius_O, config, sampler))
     if not refined:
         raise AlignmentError(failures[0])
+    if config.axis_spin_steps > 1 and config.axis_spin_top_k > 0:
+        points_O = samples[0] if samples is not None else surface_samples(mesh, config.prefilter_points, rng)[0]
+        refined += _axis_spins(renderer, crop, crop_hi, p_WP, refined, points_O, center_O, radius_O, voxel, config, rng,
+                               sampler)
     penalty = _contact_penalty(refined, contact_points, grasp, config)
     refined = [(X, s, score - p) for (X, s, score), p in zip(refined, penalty)]
     X_WO, scale, _ = max(refined, key=lambda r: r[2])

@@ -91,6 +91,14 @@ class AlignConfig:
     contact_tolerance: float = 0.15
     contact_weight: float = 0.0                # selection: - w (pad-contact residual - slack) / opening (5: opt-in)
     contact_slack: float = 0.005               # m of pad-contact residual not penalised (generated-mesh error)
+    # refinement's last search (spin.py): the axis_spin_top_k best refined poses (one per pose family)
+    # turned in 360/axis_spin_steps deg steps about each near-symmetry axis of the mesh (a mug's body
+    # axis: a 45 deg turn keeps the samples' distance quantile within axis_spin_tolerance x the sampling's
+    # own), the best turns ICP-refined; judged by the selection score.
+    axis_spin_steps: int = 24                  # 0 = off
+    axis_spin_top_k: int = 2
+    axis_spin_tolerance: float = 2.0           # measured: mug, cup, soup can body axes 1.06-1.20; every other box axis of Table I's objects >= 3.58
+    axis_spin_keep: int = 3                    # best turns of each spin (local maxima of the score) ICP-refined
 
     def __post_init__(self):
         if self.num_rotations < 1:
@@ -130,6 +138,11 @@ class AlignConfig:
                              f"and contact_slack must be >= 0, got {self.contact_turns}, {self.contact_render_k}, "
                              f"{self.contact_local_top_k}, {self.contact_tolerance}, {self.contact_weight}, "
                              f"{self.contact_slack}")
+        if self.axis_spin_steps == 1 or min(self.axis_spin_steps, self.axis_spin_top_k, self.axis_spin_keep) < 0 \
+                or self.axis_spin_tolerance < 1.0:
+            raise ValueError(f"axis_spin_steps must be 0 (off) or >= 2 turns, axis_spin_top_k and axis_spin_keep "
+                             f">= 0, axis_spin_tolerance >= 1 (1 = a perfect symmetry), got {self.axis_spin_steps}, "
+                             f"{self.axis_spin_top_k}, {self.axis_spin_keep}, {self.axis_spin_tolerance}")
         if self.refine_rounds < 1 or self.ransac_iterations < 1 or self.icp_iterations < 1:
             raise ValueError("refine_rounds, ransac_iterations and icp_iterations must be >= 1")
 

@@ -1,0 +1,159 @@
+"""Turns about a near-symmetry axis (drake_twin/twin/align/spin.py) and their use as the
+two-stage alignment's last search.
+
+Synthetic meshes: a mug (a 48-gon cylinder with a box handle), a box, and a
+textured cylinder whose side is red on one quarter and blue elsewhere, observed by
+MeshRenderer from a 320x240 camera with 1 mm depth noise as in tests/test_align_select.py.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+import trimesh
+
+from drake_twin.episode import CameraInfo, CameraView
+from drake_twin.geometry import CameraIntrinsics, invert, look_at, make_transform, rotation_angle, rotation_from_rpy
+from drake_twin.twin.align import AlignConfig, Observation, align_two_stage
+from drake_twin.twin.align.prefilter import surface_samples
+from drake_twin.twin.align.spin import SymmetryAxis, spin_about, spin_search, symmetry_axes
+from drake_twin.twin.render import MeshRenderer
+
+RADIUS, HEIGHT = 0.35, 0.8  # unit mesh of the mug's body
+
+
+def mug() -> trimesh.Trimesh:
+    body = trimesh.creation.cylinder(radius=RADIUS, height=HEIGHT, sections=48)
+    handle = trimesh.creation.box([0.25, 0.08, 0.5], transform=make_transform(np.eye(3), [RADIUS + 0.1, 0.0, 0.0]))
+    return trimesh.util.concatenate([body, handle])
+
+
+def _axes_of(mesh):
+    lo, hi = np.asarray(mesh.bounds)
+    points = surface_samples(mesh, 3000, np.random.default_rng(0))[0]
+    return symmetry_axes(points, (lo + hi) / 2, float(np.linalg.norm(hi - lo) / 2), tolerance=2.0), (lo + hi) / 2
+
+
+def test_the_mug_has_one_near_symmetry_axis_through_its_body():
+    axes, center = _axes_of(mug())
+    assert [tuple(a.axis_O) for a in axes] == [(0.0, 0.0, 1.0)], axes
+    # the handle pulls the box centre 0.12 off the body's axis (x); the fitted line passes
+    # within the lattice step (0.05 x the 0.63 half-diagonal / 1 = 0.03) of the axis
+    assert abs(center[0]) > 0.1
+    assert np.linalg.norm(axes[0].point_O[:2]) < 0.035, axes[0].point_O
+    # the handle is a tenth of the surface: the 75 % quantile stays on the body (measured 1.1)
+    assert axes[0].residual < 1.5
+
+
+def test_boxes_have_no_near_symmetry_axis_and_a_cylinder_one():
+    # a box's 45-degree turns move its corners: every axis measured >= 3.6 on Table I's boxes
+    assert _axes_of(trimesh.creation.box([1.0, 0.6, 0.45]))[0] == []
+    # a square section is not a continuous symmetry either (the quarter turns are the box seeds')
+    assert _axes_of(trimesh.creation.box([0.5, 0.5, 1.0]))[0] == []
+    axes, _ = _axes_of(trimesh.creation.cylinder(radius=0.3, height=1.0, sections=64))
+    assert [tuple(a.axis_O) for a in axes] == [(0.0, 0.0, 1.0)]
+
+
+def test_spin_about_keeps_the_axis_line_in_place():
+    axis = SymmetryAxis(np.array([0.0, 0.0, 1.0]), np.array([0.1, -0.2, 0.0]), 1.0)
+    X_WO = make_transform(rotation_from_rpy([0.3, -0.2, 1.0]), [0.4, 0.1, 0.2])
+    scale = 0.1
+    X = spin_about(X_WO, scale, axis, 1.2)
+    for z in (0.0, 0.5):  # two points of the line, in the unit mesh's frame
+        p_O = np.array([0.1, -0.2, z])
+        np.testing.assert_allclose(X[:3, :3] @ (scale * p_O) + X[:3, 3], X_WO[:3, :3] @ (scale * p_O) + X_WO[:3, 3],
+                                   atol=1e-12)
+    # and it turns by the angle about that line (exact up to rounding)
+    assert rotation_angle(X_WO[:3, :3].T @ X[:3, :3]) == pytest.approx(1.2, abs=1e-9)
+
+
+def test_spin_search_keeps_the_best_local_maxima():
+    axis = SymmetryAxis(np.array([0.0, 0.0, 1.0]), np.zeros(3), 1.0)
+    X_WO = np.eye(4)
+
+    def score(X):  # peaks at 90 deg (1.0) and 225 deg (0.6); the base (0 deg) is not a result
+        angle = np.arctan2(X[1, 0], X[0, 0]) % (2 * np.pi)
+        return max(np.cos(angle - np.pi / 2), 0.6 * np.cos(angle - 1.25 * np.pi))
+
+    turns = spin_search(score, X_WO, 1.0, axis, 24, 3)
+    angles = [np.degrees(np.arctan2(X[1, 0], X[0, 0])) % 360 for X, _ in turns]
+    # 15-degree steps: both peaks lie on the lattice; their shoulders are not kept; a third
+    # local maximum (the two lobes' crossing) may follow them
+    assert angles[:2] == pytest.approx([90.0, 225.0], abs=1e-6)
+    assert [s for _, s in turns][:2] == pytest.approx([1.0, 0.6], abs=1e-9)
+    assert len(turns) <= 3
+
+
+# ---- the two-stage alignment with the spin: a cylinder told apart by its print ----
+
+X_WC = look_at([0.45, -0.35, 0.5], [0.0, 0.0, 0.05])
+INTRINSICS = CameraIntrinsics.from_fov_y(320, 240, np.radians(45.0))
+SCALE = 0.12
+
+
+def banded_cylinder(sections: int = 48) -> trimesh.Trimesh:
+    """A closed cylinder (radius 0.35, height 0.8) whose side is red over the quarter turn
+    0-90 deg about z and blue elsewhere, the top cap yellow and the bottom one blue (with
+    equal caps, the upside-down flip turned a quarter would show the same print); the
+    seam's vertices are duplicated so the texture does not smear across it."""
+    from PIL import Image
+
+    image = np.zeros((8, 64, 3), np.uint8)
+    image[:, :16] = (200, 40, 40)
+    image[:, 16:] = (40, 40, 200)
+    image[6:, :32] = (200, 190, 30)  # the caps' corners of the atlas: top
+    image[6:, 32:] = (40, 40, 200)   # bottom: blue (a hue the top and the band correlate against)
+    angles = 2 * np.pi * np.arange(sections + 1) / sections
+    ring = np.column_stack([RADIUS * np.cos(angles), RADIUS * np.sin(angles)])
+    bottom = np.column_stack([ring, np.full(sections + 1, -HEIGHT / 2)])
+    top = np.column_stack([ring, np.full(sections + 1, HEIGHT / 2)])
+    u = np.clip(np.arange(sections + 1) / sections, 0.001, 0.999)
+    vertices = np.vstack([bottom, top, bottom, top, [[0, 0, -HEIGHT / 2], [0, 0, HEIGHT / 2]]])
+    n = sections + 1
+    bottom_uv, top_uv = [0.75, 0.05], [0.25, 0.05]  # v = 0.05: the image's bottom rows
+    uv = np.vstack([np.column_stack([u, np.full(n, 0.4)]), np.column_stack([u, np.full(n, 0.6)]),
+                    np.tile([bottom_uv], (n, 1)), np.tile([top_uv], (n, 1)), [bottom_uv, top_uv]])
+    faces = []
+    for k in range(sections):
+        faces += [(k, k + 1, n + k + 1), (k, n + k + 1, n + k)]  # side, outward
+        faces += [(4 * n, 2 * n + k + 1, 2 * n + k), (4 * n + 1, 3 * n + k, 3 * n + k + 1)]  # caps
+    visual = trimesh.visual.TextureVisuals(uv=uv, image=Image.fromarray(image))
+    return trimesh.Trimesh(vertices, np.array(faces), visual=visual, process=False)
+
+
+def observe(mesh, X_WO, rng) -> Observation:
+    renderer = MeshRenderer(mesh)
+    X_OC = invert(X_WO) @ X_WC
+    depth = renderer.render_depth(X_OC, INTRINSICS, scale=SCALE, near=0.05, far=3.0)
+    color = renderer.render_color(X_OC, INTRINSICS, scale=SCALE, near=0.05, far=3.0)
+    color = np.clip(1.4 * color.astype(float) + 15.0, 0, 255).astype(np.uint8)
+    depth = (depth + rng.normal(0.0, 0.001, depth.shape)).astype(np.float32)
+    return Observation(np.isfinite(depth), CameraView(color, depth, CameraInfo(INTRINSICS, X_WC)))
+
+
+def _yaw_error(X_a, X_b) -> float:
+    """Angle (rad) between two poses of the cylinder, its upside-down flip included as a
+    different pose (the caps look alike, the band does not)."""
+    return rotation_angle(X_a[:3, :3].T @ X_b[:3, :3])
+
+
+@pytest.mark.parametrize("yaw", [-0.9, -2.0])  # the red quarter in view (camera at -38 deg)
+def test_the_spin_finds_the_turn_the_print_shows(yaw):
+    mesh = banded_cylinder()
+    X_WO = make_transform(rotation_from_rpy([0.0, 0.0, yaw]), [0.0, 0.0, SCALE * HEIGHT / 2])
+    obs = observe(mesh, X_WO, np.random.default_rng(5))
+    result = align_two_stage(mesh, obs, AlignConfig(), rng=np.random.default_rng(6))
+    # 15-degree turns, the best one ICP-refined (ICP cannot turn a cylinder): the error is at
+    # most half a step (7.5 deg) plus the tilt ICP leaves (< 1 deg on 1 mm noise)
+    assert _yaw_error(result.X_WO, X_WO) < np.radians(9.0), np.degrees(_yaw_error(result.X_WO, X_WO))
+    assert np.linalg.norm(result.X_WO[:3, 3] - X_WO[:3, 3]) < 0.005
+
+
+def test_bad_axis_spin_settings_are_clear_errors():
+    with pytest.raises(ValueError, match="axis_spin_steps must be 0"):
+        AlignConfig(axis_spin_steps=1)
+    with pytest.raises(ValueError, match="axis_spin_tolerance >= 1"):
+        AlignConfig(axis_spin_tolerance=0.5)
+    assert dataclasses.replace(AlignConfig(), axis_spin_steps=0).axis_spin_steps == 0
