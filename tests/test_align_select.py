@@ -197,3 +197,9 @@ def test_box_turn_seeds_every_60_degrees():
         box_turn_seeds(X_WO, SCALE, center_O, steps=1)
     with pytest.raises(ValueError, match="turn_steps must be >= 2"):
         AlignConfig(turn_steps=1)
+    # a near-symmetry axis (a mug's z) left out: the turns about x and y only, the same poses
+    only_xy = box_turn_seeds(X_WO, SCALE, center_O, steps=6, axes=(0, 1))
+    assert len(only_xy) == 10
+    np.testing.assert_allclose(only_xy, [X for i, X in enumerate(seeds) if i % 3 != 2], atol=1e-12)
+    with pytest.raises(AlignmentError, match="axes must be indices 0, 1, 2"):
+        box_turn_seeds(X_WO, SCALE, center_O, axes=(3,))

@@ -162,7 +162,7 @@ class CoarseResult:
     X_WO: np.ndarray
     scale: float
     score: float
-    scores: np.ndarray     # (num_rotations,) score of every grid hypothesis before the local search
+    scores: np.ndarray     # (n,) score of every grid (and extra) hypothesis before the local search
     renders: int
     # (X_WO, scale, score) of the best hypotheses, best first, pairwise at least
     # config.hypothesis_separation apart in rotation; [0] is the result above.
@@ -205,7 +205,8 @@ def coarse_search(renderer: MeshRenderer, rotations: np.ndarray, crop: CropView,
                   center_O: np.ndarray, radius_O: float, config: AlignConfig, *, features=None,
                   step: float | None = None, samples: tuple[np.ndarray, np.ndarray] | None = None,
                   reference: bool = False, render_faces: int | None = COARSE_RENDER_FACES,
-                  contact: tuple[np.ndarray, GraspContact] | None = None) -> CoarseResult:
+                  contact: tuple[np.ndarray, GraspContact] | None = None,
+                  extra_rotations: np.ndarray | None = None) -> CoarseResult:
     """Best hypothesis over ``rotations (n, 3, 3)`` (``R_VO``), then a local search around
     the ``local_top_k`` best (axis perturbations of ``step``, halved ``local_iterations``
     times; ``step`` defaults to half the grid's typical spacing). ``center_O`` /
@@ -219,10 +220,16 @@ def coarse_search(renderer: MeshRenderer, rotations: np.ndarray, crop: CropView,
     rendered with the mesh decimated to this many triangles (None: the full mesh);
     appearance re-ranking always renders the full mesh. ``contact``: ``(points_O, grasp)``,
     the unit mesh's surface points and the gripper's pads of a held object
-    (:func:`_contact_search`)."""
+    (:func:`_contact_search`). ``extra_rotations (m, 3, 3)``: more hypotheses scored with the
+    grid's (:func:`~drake_twin.twin.align.rotations.principal_axis_rotations`); the local
+    search's default ``step`` stays the grid's."""
     full = renderer
     if not reference and render_faces is not None:
         renderer = renderer.simplified(render_faces)
+    if step is None:  # half the typical nearest-neighbour spacing of a uniform set of this size
+        step = 0.5 * 2.0 * (np.pi / len(rotations)) ** (1.0 / 3.0)
+    if extra_rotations is not None and len(extra_rotations):
+        rotations = np.concatenate([rotations, extra_rotations])
     m_o = crop_points(crop, crop.depth, observed=True).mean(axis=0)
     A_o = np.count_nonzero(crop.mask & ~crop.ignore)
     ray = m_o / np.linalg.norm(m_o)
@@ -243,14 +250,13 @@ def coarse_search(renderer: MeshRenderer, rotations: np.ndarray, crop: CropView,
         scores[i], poses[i], scales[i], n = evaluate(rotations[i], p_VO[i], scale0, config.coarse_corrections)
         renders += n
     grid_scores = np.asarray(scores)
-    if step is None:  # half the typical nearest-neighbour spacing of a uniform set of this size
-        step = 0.5 * 2.0 * (np.pi / len(rotations)) ** (1.0 / 3.0)
     optima: list[np.ndarray] = []  # final rotations of the searches done so far
     for i in np.argsort(-grid_scores)[: config.local_top_k]:
         if not reference and not np.isfinite(scores[i]):
             continue  # nothing was seen of this hypothesis: no hill to climb
         best, n = _local_search(evaluate, (scores[i], poses[i], scales[i]), center_O, step, config.local_iterations,
-                                [] if reference else optima, reference=reference)
+                                [] if reference else optima, reference=reference,
+                                corrections=config.local_corrections)
         renders += n
         scores[i], poses[i], scales[i] = best
         optima.append(best[1][:3, :3])
@@ -323,7 +329,8 @@ def _climb_appended(evaluate, poses: list, scales: list, scores: list, first: in
         if not np.isfinite(scores[i]):
             continue
         best, n = _local_search(evaluate, (scores[i], poses[i], scales[i]), center_O, step, config.local_iterations,
-                                [] if reference else optima, reference=reference)
+                                [] if reference else optima, reference=reference,
+                                corrections=config.local_corrections)
         renders += n
         scores[i], poses[i], scales[i] = best
         optima.append(best[1][:3, :3])
@@ -374,7 +381,7 @@ _AXES = np.vstack([np.eye(3), -np.eye(3)])  # +x, +y, +z, -x, -y, -z: axis a's r
 
 
 def _local_search(evaluate, best: tuple, center_O: np.ndarray, step: float, iterations: int,
-                  optima: list[np.ndarray], *, reference: bool = False) -> tuple[tuple, int]:
+                  optima: list[np.ndarray], *, reference: bool = False, corrections: int = 1) -> tuple[tuple, int]:
     """Greedy search from ``best = (score, X_VO, scale)``: rotate by ``+-step`` about each
     V axis through the bounding-box centre, keep any improvement, repeat until none, then
     halve the step (``iterations`` times). Returns ``(best, renders)``.
@@ -396,7 +403,7 @@ def _local_search(evaluate, best: tuple, center_O: np.ndarray, step: float, iter
                     continue
                 R_VO = rotation_from_axis_angle(axis, delta) @ best[1][:3, :3]
                 c_V = best[1][:3, :3] @ (best[2] * center_O) + best[1][:3, 3]  # keep the box centre where it was
-                score, X_VO, s, n = evaluate(R_VO, c_V - R_VO @ (best[2] * center_O), best[2], 1)
+                score, X_VO, s, n = evaluate(R_VO, c_V - R_VO @ (best[2] * center_O), best[2], corrections)
                 renders += n
                 if score > best[0]:
                     best, improved, last = (score, X_VO, s), True, a

@@ -26,7 +26,7 @@ from drake_twin.twin.align.coarse import (CropView, coarse_search, crop_points, 
                                          score_depth)
 from drake_twin.twin.align.prefilter import surface_samples
 from drake_twin.twin.align.refine import auto_voxel, bbox_scale_ratio, evaluate, register, sorted_extents
-from drake_twin.twin.align.rotations import super_fibonacci_rotations
+from drake_twin.twin.align.rotations import elongation, principal_axis_rotations, super_fibonacci_rotations
 from drake_twin.twin.align.spin import spin_search, symmetry_axes
 from drake_twin.twin.align.select import (TextureSampler, box_turn_seeds, color_agreement, texture_agreement,
                                           view_score)
@@ -147,18 +147,16 @@ def _refine(renderer: MeshRenderer, crop_hi, p_WP: np.ndarray, X_WO: np.ndarray,
     return X_WO, float(scale), float(best_score)
 
 
-def _axis_spins(renderer: MeshRenderer, crop, crop_hi, p_WP: np.ndarray, refined: list, points_O: np.ndarray,
-                center_O: np.ndarray, radius_O: float, voxel: float, config: AlignConfig, rng: np.random.Generator,
-                sampler) -> list:
+def _axis_spins(renderer: MeshRenderer, crop, crop_hi, p_WP: np.ndarray, refined: list, axes: list,
+                radius_O: float, voxel: float, config: AlignConfig, rng: np.random.Generator, sampler) -> list:
     """Refined poses ``(X_WO, scale, score)`` found by turning the ``axis_spin_top_k`` best
-    of ``refined`` about the mesh's near-symmetry axes (:mod:`~drake_twin.twin.align.spin`):
+    of ``refined`` about the mesh's near-symmetry ``axes`` (:mod:`~drake_twin.twin.align.spin`):
     the ``axis_spin_keep`` best turns by the selection score in the coarse ``crop`` (a
     quarter of ``crop_hi``'s pixels: ~5 instead of ~20 ms), each ICP-refined (the turn
     puts a hidden handle where it may be; ICP fits what of it shows) and scored again. One
     spin per family: a pose whose axis line lies where an already-spun pose's does (same
     sense within 10 degrees, within a tenth of the radius) is a turn of it; its upside-down
     flip is not."""
-    axes = symmetry_axes(points_O[:3000], center_O, radius_O, tolerance=config.axis_spin_tolerance)
     found, lines = [], []
     one_round = dataclasses.replace(config, refine_rounds=1)
     for X_WO, scale, score in sorted(refined, key=lambda r: -r[2]):
@@ -223,8 +221,15 @@ def align_two_stage(mesh: trimesh.Trimesh, observation: Observation, config: Ali
     contact_points = None
     if grasp is not None:
         contact_points = samples[0] if samples is not None else surface_samples(mesh, config.prefilter_points, rng)[0]
+    extra = None
+    if config.principal_axis_spins > 0:
+        points_O = samples[0] if samples is not None else surface_samples(mesh, config.prefilter_points, rng)[0]
+        points_V = crop_points(crop, crop.depth, observed=True)
+        if min(elongation(points_O), elongation(points_V)) >= config.principal_axis_elongation:
+            extra = principal_axis_rotations(points_O, points_V, config.principal_axis_spins)
     coarse = coarse_search(renderer, rotations, crop, scale0, center_O, radius_O, config, features=features,
-                           samples=samples, contact=None if grasp is None else (contact_points, grasp))
+                           samples=samples, contact=None if grasp is None else (contact_points, grasp),
+                           extra_rotations=extra)
     timings["coarse"] = time.perf_counter() - t
     _LOG.info("coarse: %d hypotheses, %d renders, score %.3f, scale %.4f in %.2f s", len(rotations), coarse.renders,
               coarse.score, coarse.scale, timings["coarse"])
@@ -238,10 +243,15 @@ def align_two_stage(mesh: trimesh.Trimesh, observation: Observation, config: Ali
     # (select.py): a coarse score cannot always tell an object from its turned copy (a
     # mug's handle seen edge-on, a near-square brick), a refined one more often can.
     starts = [(X, s, True) for X, s, _ in coarse.candidates or [(coarse.X_WO, coarse.scale, coarse.score)]]
+    axes = []  # near-symmetry axes: their turns are searched by the spin below, not seeded here
+    if config.axis_spin_steps > 1 and config.axis_spin_top_k > 0:
+        points_O = samples[0] if samples is not None else surface_samples(mesh, config.prefilter_points, rng)[0]
+        axes = symmetry_axes(points_O[:3000], center_O, radius_O, tolerance=config.axis_spin_tolerance)
     if config.flip_hypotheses:  # ICP only from the turned copies
+        seed_axes = [a for a in range(3) if not any(axis.axis_O[a] == 1.0 for axis in axes)]
         starts += [(X, coarse.scale, False) for X in box_turn_seeds(coarse.X_WO, coarse.scale, center_O,
                                                                     quarter=config.quarter_turn_hypotheses,
-                                                                    steps=config.turn_steps)]
+                                                                    steps=config.turn_steps, axes=seed_axes)]
     # One bbox-scale + registration round from every start, then the remaining rounds
     # only from the refine_keep best by the selection score (most turned copies are
     # plainly wrong after one round; refining them further would only cost time).
@@ -269,10 +279,8 @@ def align_two_stage(mesh: trimesh.Trimesh, observation: Observation, config: Ali
             refined[i] = (X, s, _selection_score(renderer, crop_hi, X, s, radius_O, config, sampler))
     if not refined:
         raise AlignmentError(failures[0])
-    if config.axis_spin_steps > 1 and config.axis_spin_top_k > 0:
-        points_O = samples[0] if samples is not None else surface_samples(mesh, config.prefilter_points, rng)[0]
-        refined += _axis_spins(renderer, crop, crop_hi, p_WP, refined, points_O, center_O, radius_O, voxel, config, rng,
-                               sampler)
+    if axes:
+        refined += _axis_spins(renderer, crop, crop_hi, p_WP, refined, axes, radius_O, voxel, config, rng, sampler)
     penalty = _contact_penalty(refined, contact_points, grasp, config)
     refined = [(X, s, score - p) for (X, s, score), p in zip(refined, penalty)]
     X_WO, scale, _ = max(refined, key=lambda r: r[2])

@@ -6,7 +6,8 @@ import numpy as np
 
 from drake_twin.errors import DrakeTwinError
 
-__all__ = ["super_fibonacci_rotations", "rotation_distances", "covering_radius"]
+__all__ = ["super_fibonacci_rotations", "rotation_distances", "covering_radius", "principal_axis_rotations",
+           "elongation"]
 
 # Alexa, "Super-Fibonacci Spirals: Fast, Low-Discrepancy Sampling of SO(3)", CVPR 2022.
 _PHI = np.sqrt(2.0)
@@ -53,3 +54,45 @@ def covering_radius(rotations: np.ndarray, rng: np.random.Generator, *, samples:
     angle from a uniformly random rotation to its nearest member of the set."""
     R = _rotations_from_quaternions(rng.normal(size=(samples, 4)))
     return float(rotation_distances(R, rotations).min(axis=1).max())
+
+
+def _principal_axes(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Standard deviations ``(3,)`` along the principal axes, largest first, and the axes
+    as the columns of ``(3, 3)``."""
+    centred = np.asarray(points, dtype=float) - np.mean(points, axis=0)
+    values, vectors = np.linalg.eigh(centred.T @ centred / max(len(centred), 1))
+    order = np.argsort(values)[::-1]
+    return np.sqrt(np.maximum(values[order], 0.0)), vectors[:, order]
+
+
+def elongation(points: np.ndarray) -> float:
+    """Ratio of the largest to the second-largest principal standard deviation of ``points (N, 3)``."""
+    std, _ = _principal_axes(points)
+    return float(std[0] / max(std[1], 1e-12))
+
+
+def principal_axis_rotations(points_O: np.ndarray, points_V: np.ndarray, spins: int) -> np.ndarray:
+    """``(2 spins, 3, 3)`` rotations ``R_VO`` that turn the long principal axis of the
+    model's points ``points_O`` onto that of the observed points ``points_V``, either way
+    round, each turned about that axis in ``spins`` steps of ``360 / spins`` degrees. For an
+    elongated object (a banana) a turn of a degree or two about a short axis swings its tip
+    off the silhouette: a uniform set's nearest member (20-30 degrees away with 240) scores
+    no better than a wrong one, and the local search starts from no slope; the observed
+    cloud's long axis is seen even in a partial view."""
+    if not isinstance(spins, (int, np.integer)) or spins < 1:
+        raise DrakeTwinError(f"spins must be a positive integer, got {spins!r}")
+    _, A_O = _principal_axes(points_O)
+    _, A_V = _principal_axes(points_V)
+    out = []
+    for sign in (1.0, -1.0):
+        # an orthonormal frame of O's axes onto one of V's: the long axis onto +-the observed long axis
+        B_V = np.column_stack([sign * A_V[:, 0], A_V[:, 1], np.cross(sign * A_V[:, 0], A_V[:, 1])])
+        B_O = np.column_stack([A_O[:, 0], A_O[:, 1], np.cross(A_O[:, 0], A_O[:, 1])])
+        R_align = B_V @ B_O.T
+        a = B_V[:, 0]
+        K = np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
+        for k in range(spins):
+            theta = 2.0 * np.pi * k / spins
+            R_spin = np.eye(3) + np.sin(theta) * K + (1.0 - np.cos(theta)) * (K @ K)
+            out.append(R_spin @ R_align)
+    return np.asarray(out)

@@ -46,17 +46,21 @@ def turned(X_WO: np.ndarray, scale: float, center_O: np.ndarray, axis: np.ndarra
 
 
 def box_turn_seeds(X_WO: np.ndarray, scale: float, center_O: np.ndarray, *, quarter: bool = True,
-                   steps: int = 4) -> list[np.ndarray]:
+                   steps: int = 4, axes=(0, 1, 2)) -> list[np.ndarray]:
     """Poses ``(4, 4)``: ``X_WO`` turned 180 deg about each of O's axes, then (``quarter``)
     by the other multiples of ``360 / steps`` deg about each (``steps`` 4: +90 and -90, 9
-    seeds; 6: +-60 and +-120, 15 seeds); 3 seeds without ``quarter``."""
+    seeds; 6: +-60 and +-120, 15 seeds); 3 seeds without ``quarter``. ``axes``: the indices
+    of O's axes turned about (the pipeline leaves out a near-symmetry axis, whose turns
+    :mod:`~drake_twin.twin.align.spin` searches finer)."""
     if not isinstance(steps, (int, np.integer)) or steps < 2:
         raise AlignmentError(f"box_turn_seeds: steps must be an integer >= 2 (turns of 360/steps deg), got {steps!r}")
+    if any(a not in (0, 1, 2) for a in axes):
+        raise AlignmentError(f"box_turn_seeds: axes must be indices 0, 1, 2 of O's axes, got {list(axes)}")
     angles = [np.pi]
     if quarter:
         turns = [2.0 * np.pi * k / steps for k in range(1, steps)]
         angles += [a if a <= np.pi else a - 2.0 * np.pi for a in turns if not np.isclose(a, np.pi)]
-    return [turned(X_WO, scale, center_O, axis, angle) for angle in angles for axis in np.eye(3)]
+    return [turned(X_WO, scale, center_O, np.eye(3)[a], angle) for angle in angles for a in axes]
 
 
 def view_score(depth_r: np.ndarray, crop, config: AlignConfig) -> float:

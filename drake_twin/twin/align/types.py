@@ -37,6 +37,11 @@ class AlignConfig:
     direct baseline. Lengths in metres, angles in radians."""
 
     num_rotations: int = 240                   # super-Fibonacci rotation hypotheses over SO(3)
+    # elongated objects (model's and observed cloud's principal std ratio >= principal_axis_elongation):
+    # also the rotations putting the model's long axis on the observed one, both ways, turned in
+    # principal_axis_spins steps about it (rotations.principal_axis_rotations); 0 = off
+    principal_axis_spins: int = 12
+    principal_axis_elongation: float = 2.5          # banana 3.1 (observed 3.0-5.0, end-on 1.65); bottle 1.97, boxes <= 1.76
     render_size: tuple[int, int] = (160, 120)  # coarse renders (width, height), pixels
     refine_render_size: tuple[int, int] = (320, 240)  # model-side partial cloud renders
     crop_margin: float = 1.5                   # virtual crop camera's field / object's angular size
@@ -47,6 +52,7 @@ class AlignConfig:
     prefilter_points: int = 6000               # oriented surface samples splatted by the pre-filter
     prefilter_downsample: int = 2              # pre-filter image = render_size / this
     local_top_k: int = 4                       # best grid hypotheses refined by a local rotation search
+    local_corrections: int = 1                 # centroid + area corrections per local-search move
     local_iterations: int = 3                  # step halvings of that search (2 measured: -27 % renders, 4 of 30 held-banana / held-foam / sugar-box trials lost)
     silhouette_weight: float = 1.0             # score = w_s IoU - w_d depth residual + w_c colour + w_f features
     depth_weight: float = 0.5
@@ -143,6 +149,12 @@ class AlignConfig:
             raise ValueError(f"axis_spin_steps must be 0 (off) or >= 2 turns, axis_spin_top_k and axis_spin_keep "
                              f">= 0, axis_spin_tolerance >= 1 (1 = a perfect symmetry), got {self.axis_spin_steps}, "
                              f"{self.axis_spin_top_k}, {self.axis_spin_keep}, {self.axis_spin_tolerance}")
+        if self.principal_axis_spins < 0 or self.principal_axis_elongation < 1.0:
+            raise ValueError(f"principal_axis_spins must be >= 0 (0 = off) and principal_axis_elongation >= 1, got "
+                             f"{self.principal_axis_spins}, {self.principal_axis_elongation}")
+        if self.local_corrections < 0 or self.coarse_corrections < 0:
+            raise ValueError(f"coarse_corrections and local_corrections must be >= 0, got {self.coarse_corrections}, "
+                             f"{self.local_corrections}")
         if self.refine_rounds < 1 or self.ransac_iterations < 1 or self.icp_iterations < 1:
             raise ValueError("refine_rounds, ransac_iterations and icp_iterations must be >= 1")
 
