@@ -7,16 +7,17 @@ ICP cannot choose among them and the coarse grid's scores are flat along that fa
 O's z, each at the same coarse score, while the truth's selection score — the texture,
 what little of the handle shows — was far higher). The family is one-dimensional, so it
 is searched directly: the best refined poses are turned about the axis in steps of
-``360 / steps`` degrees, the best turn is polished by halving the step, and every pose
-is judged by the selection score (no registration: the body stays where ICP put it).
+``360 / steps`` degrees, each turn judged by the selection score, and the best local
+maxima are refined further by the caller
+(:func:`~drake_twin.twin.align.pipeline.align_two_stage`: one ICP round each).
 
 :func:`symmetry_axes` finds the axes once per mesh: a box axis of the unit mesh is a
 near-symmetry axis when turning the mesh's surface samples by 45 degrees about a line
-along it maps them onto the surface (median distance below a tolerance of the radius).
-The line's position is fitted, not taken from the bounding box, whose centre a handle
-pulls off the body's axis. A box's quarter turns are not continuous symmetries (its
-corners move by 41 % of the half-diagonal at 45 degrees) and are left to the box-turn
-seeds (:func:`~drake_twin.twin.align.select.box_turn_seeds`).
+along it maps them onto the surface (a distance quantile within a factor of the
+sampling's own). The line's position is fitted, not taken from the bounding box, whose
+centre a handle pulls off the body's axis. A box's quarter turns are not continuous
+symmetries (its corners move by 41 % of the half-diagonal at 45 degrees) and are left to
+the box-turn seeds (:func:`~drake_twin.twin.align.select.box_turn_seeds`).
 """
 
 from __future__ import annotations
@@ -99,8 +100,7 @@ def spin_search(score_fn, X_WO: np.ndarray, scale: float, axis: SymmetryAxis, st
     circular sequence of scores are kept: a turn next to a better one is its shoulder."""
     angles = 2.0 * np.pi * np.arange(steps) / steps
     poses = [spin_about(X_WO, scale, axis, a) for a in angles]
-    scores = np.array([np.inf] + [score_fn(X) for X in poses[1:]])  # the base blocks nothing: inf is not compared
-    scores[0] = -np.inf
+    scores = np.array([-np.inf] + [score_fn(X) for X in poses[1:]])  # the base is no result and blocks no peak
     peaks = [k for k in range(1, steps) if scores[k] >= scores[k - 1] and scores[k] >= scores[(k + 1) % steps]]
     peaks.sort(key=lambda k: -scores[k])
     return [(poses[k], float(scores[k])) for k in peaks[:keep]]
