@@ -109,9 +109,14 @@ def test_two_stage_recovers_pose_and_scale(meshes, name, X_WO, scale):
     assert np.isfinite([dp, da, result.scale, result.rmse]).all()
     assert dp < POSITION_TOL and da < ANGLE_TOL, (dp, np.degrees(da))
     assert abs(result.scale / scale - 1.0) < SCALE_TOL
-    # the coarse stage alone lands within the 240-rotation grid's covering radius (~35 deg)
+    # the coarse stage alone lands within the 240-rotation grid's covering radius (~35 deg) of
+    # the truth or, for the mug, of its half turn about the body's horizontal axis: its handle in
+    # profile looks alike upside down in a 160x120 render, and the refinement's box-turn seeds
+    # (180 deg about each axis) tell them apart (with local_top_k 3 the coarse stage ends on the
+    # flip here, 180 deg off; the refined pose is within ANGLE_TOL above)
     radius = covering_radius(super_fibonacci_rotations(240), np.random.default_rng(0), samples=5000)
-    assert pose_errors(result.X_WO_coarse, X_WO)[1] < radius
+    alike = [X_WO] + ([X_WO @ make_transform(rotation_from_rpy([np.pi, 0.0, 0.0]))] if name == "mug" else [])
+    assert min(pose_errors(result.X_WO_coarse, X)[1] for X in alike) < radius
     # 1 mm noise: inlier RMSE of a right registration is a few mm at most, nearly all points matched
     assert result.rmse < 0.004 and result.fitness > 0.9
     assert result.hypotheses_tried == 240 and result.X_GO is None

@@ -51,7 +51,8 @@ class AlignConfig:
     prefilter_top_k: int = 24                  # hypotheses rendered after the point-splat pre-filter; 0 = all
     prefilter_points: int = 6000               # oriented surface samples splatted by the pre-filter
     prefilter_downsample: int = 2              # pre-filter image = render_size / this
-    local_top_k: int = 4                       # best grid hypotheses refined by a local rotation search
+    local_top_k: int = 3                       # best grid hypotheses refined by a local rotation search (4 -> 3:
+    # Table I 137 / 140 both, the same failures; coarse renders 265 -> 229, mean 0.52 -> 0.46 s untextured)
     local_corrections: int = 1                 # centroid + area corrections per local-search move
     local_iterations: int = 3                  # step halvings of that search (2 measured: -27 % renders, 4 of 30 held-banana / held-foam / sugar-box trials lost)
     silhouette_weight: float = 1.0             # score = w_s IoU - w_d depth residual + w_c colour + w_f features
