@@ -14,16 +14,14 @@ import numpy as np
 import pytest
 import trimesh
 
-from drake_twin.episode import CameraInfo, CameraView
-from drake_twin.geometry import CameraIntrinsics, invert, look_at, make_transform, rotation_angle, rotation_from_rpy
+from drake_twin.geometry import invert, make_transform, rotation_angle, rotation_from_rpy
 from drake_twin.twin.align import AlignConfig, AlignmentError, Observation, align_two_stage
 from drake_twin.twin.align.coarse import make_crop
 from drake_twin.twin.align.select import (TextureSampler, albedo_image, box_turn_seeds, chroma_agreement,
                                           color_agreement, texture_agreement, turned, view_score)
 from drake_twin.twin.render import MeshRenderer
+from textured_views import observe as observe_textured
 
-X_WC = look_at([0.45, -0.35, 0.5], [0.0, 0.0, 0.05])
-INTRINSICS = CameraIntrinsics.from_fov_y(320, 240, np.radians(45.0))
 BOX = np.array([1.0, 0.6, 0.45])   # unit mesh extents (x front-back, y, z up)
 SCALE = 0.12                       # a 12 cm box
 YELLOW, RED, BLUE = (200, 190, 30), (200, 40, 40), (40, 40, 200)  # red and blue alike in grey (93.3)
@@ -59,13 +57,7 @@ def labelled_box() -> trimesh.Trimesh:
 
 
 def observe(mesh, X_WO, rng) -> Observation:
-    renderer = MeshRenderer(mesh)
-    X_OC = invert(X_WO) @ X_WC
-    depth = renderer.render_depth(X_OC, INTRINSICS, scale=SCALE, near=0.05, far=3.0)
-    color = renderer.render_color(X_OC, INTRINSICS, scale=SCALE, near=0.05, far=3.0)
-    color = np.clip(1.4 * color.astype(float) + 15.0, 0, 255).astype(np.uint8)
-    depth = (depth + rng.normal(0.0, 0.001, depth.shape)).astype(np.float32)
-    return Observation(np.isfinite(depth), CameraView(color, depth, CameraInfo(INTRINSICS, X_WC)))
+    return observe_textured(mesh, X_WO, rng, SCALE)
 
 
 @pytest.fixture(scope="module")

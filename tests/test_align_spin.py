@@ -3,7 +3,7 @@ two-stage alignment's last search.
 
 Synthetic meshes: a mug (a 48-gon cylinder with a box handle), a box, and a
 textured cylinder whose side is red on one quarter and blue elsewhere, observed by
-MeshRenderer from a 320x240 camera with 1 mm depth noise as in tests/test_align_select.py.
+MeshRenderer from a 320x240 camera with 1 mm depth noise (tests/textured_views.py).
 """
 
 from __future__ import annotations
@@ -14,12 +14,11 @@ import numpy as np
 import pytest
 import trimesh
 
-from drake_twin.episode import CameraInfo, CameraView
-from drake_twin.geometry import CameraIntrinsics, invert, look_at, make_transform, rotation_angle, rotation_from_rpy
+from drake_twin.geometry import make_transform, rotation_angle, rotation_from_rpy
 from drake_twin.twin.align import AlignConfig, Observation, align_two_stage
 from drake_twin.twin.align.prefilter import surface_samples
 from drake_twin.twin.align.spin import SymmetryAxis, spin_about, spin_search, symmetry_axes
-from drake_twin.twin.render import MeshRenderer
+from textured_views import observe as observe_textured
 
 RADIUS, HEIGHT = 0.35, 0.8  # unit mesh of the mug's body
 
@@ -88,8 +87,6 @@ def test_spin_search_keeps_the_best_local_maxima():
 
 # ---- the two-stage alignment with the spin: a cylinder told apart by its print ----
 
-X_WC = look_at([0.45, -0.35, 0.5], [0.0, 0.0, 0.05])
-INTRINSICS = CameraIntrinsics.from_fov_y(320, 240, np.radians(45.0))
 SCALE = 0.12
 
 
@@ -124,13 +121,7 @@ def banded_cylinder(sections: int = 48) -> trimesh.Trimesh:
 
 
 def observe(mesh, X_WO, rng) -> Observation:
-    renderer = MeshRenderer(mesh)
-    X_OC = invert(X_WO) @ X_WC
-    depth = renderer.render_depth(X_OC, INTRINSICS, scale=SCALE, near=0.05, far=3.0)
-    color = renderer.render_color(X_OC, INTRINSICS, scale=SCALE, near=0.05, far=3.0)
-    color = np.clip(1.4 * color.astype(float) + 15.0, 0, 255).astype(np.uint8)
-    depth = (depth + rng.normal(0.0, 0.001, depth.shape)).astype(np.float32)
-    return Observation(np.isfinite(depth), CameraView(color, depth, CameraInfo(INTRINSICS, X_WC)))
+    return observe_textured(mesh, X_WO, rng, SCALE)
 
 
 def _yaw_error(X_a, X_b) -> float:
