@@ -218,12 +218,13 @@ def align_two_stage(mesh: trimesh.Trimesh, observation: Observation, config: Ali
                      dropout_px=config.occluder_dropout_px)
     rotations = super_fibonacci_rotations(config.num_rotations)
     samples = surface_samples(mesh, config.prefilter_points, rng) if config.prefilter_top_k > 0 else None
-    contact_points = None
-    if grasp is not None:
-        contact_points = samples[0] if samples is not None else surface_samples(mesh, config.prefilter_points, rng)[0]
+    spin = config.axis_spin_steps > 1 and config.axis_spin_top_k > 0
+    points_O = None  # the unit mesh's surface samples, for the contact prior, principal axes and spin axes
+    if grasp is not None or config.principal_axis_spins > 0 or spin:
+        points_O = samples[0] if samples is not None else surface_samples(mesh, config.prefilter_points, rng)[0]
+    contact_points = points_O if grasp is not None else None
     extra = None
     if config.principal_axis_spins > 0:
-        points_O = samples[0] if samples is not None else surface_samples(mesh, config.prefilter_points, rng)[0]
         points_V = crop_points(crop, crop.depth, observed=True)
         if min(elongation(points_O), elongation(points_V)) >= config.principal_axis_elongation:
             extra = principal_axis_rotations(points_O, points_V, config.principal_axis_spins)
@@ -244,8 +245,7 @@ def align_two_stage(mesh: trimesh.Trimesh, observation: Observation, config: Ali
     # mug's handle seen edge-on, a near-square brick), a refined one more often can.
     starts = [(X, s, True) for X, s, _ in coarse.candidates or [(coarse.X_WO, coarse.scale, coarse.score)]]
     axes = []  # near-symmetry axes: their turns are searched by the spin below, not seeded here
-    if config.axis_spin_steps > 1 and config.axis_spin_top_k > 0:
-        points_O = samples[0] if samples is not None else surface_samples(mesh, config.prefilter_points, rng)[0]
+    if spin:
         axes = symmetry_axes(points_O[:3000], center_O, radius_O, tolerance=config.axis_spin_tolerance)
     if config.flip_hypotheses:  # ICP only from the turned copies
         seed_axes = [a for a in range(3) if not any(axis.axis_O[a] == 1.0 for axis in axes)]
