@@ -195,3 +195,28 @@ def test_box_turn_seeds_every_60_degrees():
     np.testing.assert_allclose(only_xy, [X for i, X in enumerate(seeds) if i % 3 != 2], atol=1e-12)
     with pytest.raises(AlignmentError, match="axes must be indices 0, 1, 2"):
         box_turn_seeds(X_WO, SCALE, center_O, axes=(3,))
+
+
+def test_color_agreement_equals_its_per_group_formula(scene):
+    """The grouped z-scores by bincount are the formula of the docstring, group by group: a
+    plain loop over the groups (mean and population std of each, floored at 1 grey level,
+    groups of < 10 pixels left out) gives the same correlation to float rounding (1e-12)."""
+    from drake_twin.twin.align.select import _normal_groups
+
+    mesh, X_WO, obs, crop, renderer, sampler = scene
+    X_turned = turned(X_WO, SCALE, np.zeros(3), [0.0, 0.0, 1.0], 0.4)
+    for X in (X_WO, X_turned):
+        depth, color = _render(renderer, crop, X)
+        both = np.isfinite(depth) & crop.mask & ~crop.ignore
+        groups = _normal_groups(depth, crop, both, 2.0)
+        a_all = color.astype(float)[both].mean(axis=1)
+        b_all = crop.color.astype(float)[both].mean(axis=1)
+        products = []
+        for g in np.unique(groups):
+            members = groups == g
+            if members.sum() < 10:
+                continue
+            a, b = a_all[members], b_all[members]
+            products.append(((a - a.mean()) / max(a.std(), 1.0)) * ((b - b.mean()) / max(b.std(), 1.0)))
+        expected = float(np.concatenate(products).mean())
+        assert color_agreement(color, depth, crop) == pytest.approx(expected, abs=1e-12)

@@ -121,20 +121,19 @@ def color_agreement(color_r: np.ndarray, depth_r: np.ndarray, crop, *, bins: flo
     if np.count_nonzero(both) < min_pixels:
         return 0.0
     groups = _normal_groups(depth_r, crop, both, bins)
-    _, label, count = np.unique(groups, return_inverse=True, return_counts=True)
-    label = label.reshape(-1)
-    keep = count[label] >= 10  # a handful of edge pixels has no meaningful mean
+    groups -= groups.min()  # small non-negative integers: counted by bincount, no sort
+    count = np.bincount(groups)
+    keep = count[groups] >= 10  # a handful of edge pixels has no meaningful mean
     if np.count_nonzero(keep) < min_pixels:
         return 0.0
     a = np.asarray(color_r, dtype=float)[both][keep].mean(axis=1)
     b = np.asarray(crop.color, dtype=float)[both][keep].mean(axis=1)
-    _, label = np.unique(label[keep], return_inverse=True)
-    label = label.reshape(-1)
-    n = np.bincount(label).astype(float)
+    label = groups[keep]
+    n = np.maximum(np.bincount(label, minlength=len(count)), 1).astype(float)  # 1: a group left out, never indexed
     for x in (a, b):  # z-scores within each group: a dim face's print counts as much as a lit one's
-        mean = np.bincount(label, x) / n
+        mean = np.bincount(label, x, minlength=len(count)) / n
         x -= mean[label]
-        std = np.sqrt(np.bincount(label, x * x) / n)
+        std = np.sqrt(np.bincount(label, x * x, minlength=len(count)) / n)
         x /= np.maximum(std, min_std)[label]  # a face with less spread is flat: its noise is no evidence
     return float(np.mean(a * b))
 
