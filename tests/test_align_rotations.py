@@ -46,3 +46,8 @@ def test_principal_axis_settings_are_checked():
         principal_axis_rotations(np.eye(3), np.eye(3), 0)
     with pytest.raises(ValueError, match="principal_axis_elongation >= 1"):
         AlignConfig(principal_axis_elongation=0.5)
+
+
+def test_negative_corrections_are_a_clear_error():
+    with pytest.raises(ValueError, match="coarse_corrections and local_corrections must be >= 0"):
+        AlignConfig(local_corrections=-1)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from drake_twin.errors import DrakeTwinError
+from drake_twin.geometry import rotation_from_axis_angle
 
 __all__ = ["super_fibonacci_rotations", "rotation_distances", "covering_radius", "principal_axis_rotations",
            "elongation"]
@@ -89,10 +90,6 @@ def principal_axis_rotations(points_O: np.ndarray, points_V: np.ndarray, spins: 
         B_V = np.column_stack([sign * A_V[:, 0], A_V[:, 1], np.cross(sign * A_V[:, 0], A_V[:, 1])])
         B_O = np.column_stack([A_O[:, 0], A_O[:, 1], np.cross(A_O[:, 0], A_O[:, 1])])
         R_align = B_V @ B_O.T
-        a = B_V[:, 0]
-        K = np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
         for k in range(spins):
-            theta = 2.0 * np.pi * k / spins
-            R_spin = np.eye(3) + np.sin(theta) * K + (1.0 - np.cos(theta)) * (K @ K)
-            out.append(R_spin @ R_align)
+            out.append(rotation_from_axis_angle(B_V[:, 0], 2.0 * np.pi * k / spins) @ R_align)
     return np.asarray(out)
