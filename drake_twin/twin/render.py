@@ -12,8 +12,8 @@ looks exactly like the unit mesh seen from ``X_OC`` with its translation divided
 mesh serves every scale hypothesis.
 
 Drake's OBJ loader needs normals; the mesh is written to a private temporary
-folder with them (textured meshes keep their texture) and kept for the renderer's
-lifetime.
+folder with them and kept for the renderer's lifetime: bare for depth, and with its
+texture only once a textured mesh's colour is rendered.
 
 Level of detail: llvmpipe's cost per render grows with the triangle count (a 160x120
 depth render of a 3000-face mesh took 3.1 ms, of its 1000-face decimation 1.95 ms,
@@ -40,9 +40,13 @@ _LOG = logging.getLogger(__name__)
 _RENDERER_NAME = "hypotheses_vtk"
 
 
-def _write_obj(mesh: trimesh.Trimesh, path: pathlib.Path) -> bool:
-    """Write ``mesh`` as OBJ with normals; returns whether it carries a texture."""
-    textured = isinstance(mesh.visual, trimesh.visual.TextureVisuals) and getattr(mesh.visual, "uv", None) is not None
+def _has_texture(mesh: trimesh.Trimesh) -> bool:
+    visual = mesh.visual
+    return isinstance(visual, trimesh.visual.TextureVisuals) and getattr(visual, "uv", None) is not None
+
+
+def _write_obj(mesh: trimesh.Trimesh, path: pathlib.Path, textured: bool) -> None:
+    """Write ``mesh`` as OBJ with normals, with its texture when ``textured``."""
     if not textured:
         mesh = mesh.copy()
         mesh.visual = trimesh.visual.ColorVisuals()
@@ -52,7 +56,36 @@ def _write_obj(mesh: trimesh.Trimesh, path: pathlib.Path) -> bool:
     for name, data in files.items():
         (path.parent / name).write_bytes(data)
     path.write_text(text)
-    return textured
+
+
+class _Scene:
+    """One SceneGraph with a headless RenderEngineVtk and ``mesh`` (written as OBJ to
+    ``folder/name.obj``) anchored at the world origin; ``query`` renders it."""
+
+    def __init__(self, folder: str, name: str, mesh: trimesh.Trimesh, textured: bool, rgba: tuple):
+        from pydrake.geometry import (GeometryInstance, MakePhongIllustrationProperties, MakeRenderEngineVtk, Mesh,
+                                      PerceptionProperties, RenderEngineVtkParams, RenderLabel, Rgba, SceneGraph)
+        from pydrake.math import RigidTransform
+        from pydrake.systems.framework import DiagramBuilder
+
+        path = pathlib.Path(folder) / f"{name}.obj"
+        _write_obj(mesh, path, textured)
+        builder = DiagramBuilder()
+        scene_graph = builder.AddSystem(SceneGraph())
+        scene_graph.AddRenderer(_RENDERER_NAME, MakeRenderEngineVtk(RenderEngineVtkParams()))
+        source_id = scene_graph.RegisterSource("hypotheses")
+        instance = GeometryInstance(RigidTransform(), Mesh(str(path), 1.0), "mesh")
+        props = PerceptionProperties()
+        props.AddProperty("label", "id", RenderLabel(1))
+        if not textured:
+            props.AddProperty("phong", "diffuse", Rgba(*rgba))
+        instance.set_perception_properties(props)
+        instance.set_illustration_properties(MakePhongIllustrationProperties(np.asarray(rgba, dtype=float)))
+        scene_graph.RegisterAnchoredGeometry(source_id, instance)
+        self._diagram = builder.Build()  # the diagram and its context outlive every query
+        self._context = self._diagram.CreateDefaultContext()
+        self.query = scene_graph.get_query_output_port().Eval(scene_graph.GetMyContextFromRoot(self._context))
+        self.world_id = scene_graph.world_frame_id()
 
 
 class MeshRenderer:
@@ -63,12 +96,6 @@ class MeshRenderer:
     """
 
     def __init__(self, mesh: trimesh.Trimesh, *, rgba=(0.7, 0.7, 0.7, 1.0)):
-        from pydrake.geometry import (GeometryInstance, MakePhongIllustrationProperties, MakeRenderEngineVtk, Mesh,
-                                      PerceptionProperties, RenderEngineVtkParams, RenderLabel, Rgba,
-                                      SceneGraph)
-        from pydrake.math import RigidTransform
-        from pydrake.systems.framework import DiagramBuilder
-
         if not isinstance(mesh, trimesh.Trimesh):
             raise DrakeTwinError(f"MeshRenderer: expected a trimesh.Trimesh, got {type(mesh).__name__}")
         if len(mesh.faces) == 0:
@@ -76,26 +103,13 @@ class MeshRenderer:
         self._mesh, self._rgba = mesh, tuple(float(c) for c in rgba)
         self._simplified: dict[int, MeshRenderer] = {}
         self._tmp = tempfile.TemporaryDirectory(prefix="drake_twin_render_")
-        path = pathlib.Path(self._tmp.name) / "mesh.obj"
-        self.textured = _write_obj(mesh, path)
-
-        builder = DiagramBuilder()
-        self._scene_graph = builder.AddSystem(SceneGraph())
-        self._scene_graph.AddRenderer(_RENDERER_NAME, MakeRenderEngineVtk(RenderEngineVtkParams()))
-        source_id = self._scene_graph.RegisterSource("hypotheses")
-        instance = GeometryInstance(RigidTransform(), Mesh(str(path), 1.0), "mesh")
-        props = PerceptionProperties()
-        props.AddProperty("label", "id", RenderLabel(1))
-        if not self.textured:
-            props.AddProperty("phong", "diffuse", Rgba(*[float(c) for c in rgba]))
-        instance.set_perception_properties(props)
-        instance.set_illustration_properties(MakePhongIllustrationProperties(np.asarray(rgba, dtype=float)))
-        self._scene_graph.RegisterAnchoredGeometry(source_id, instance)
-        self._diagram = builder.Build()
-        self._context = self._diagram.CreateDefaultContext()
-        sg_context = self._scene_graph.GetMyContextFromRoot(self._context)
-        self._query = self._scene_graph.get_query_output_port().Eval(sg_context)
-        self._world_id = self._scene_graph.world_frame_id()
+        self.textured = _has_texture(mesh)
+        # Depth and silhouettes need no texture: the scene rendered for them holds the bare
+        # mesh, and a textured mesh's scene is built on its first colour render. Writing a
+        # 2048x2048 texture as PNG (and VTK reading it back) took ~0.45 s of a textured
+        # alignment's setup that renders only depth by default.
+        self._depth_scene = _Scene(self._tmp.name, "mesh", mesh, False, self._rgba)
+        self._color_scene = None if self.textured else self._depth_scene
         self._cameras: dict = {}
 
     @property
@@ -160,7 +174,8 @@ class MeshRenderer:
         pose ``X_OC`` (camera in the object frame); NaN where the mesh is not seen.
         ``near`` / ``far`` are the clipping distances in metres at that scale."""
         camera = self._camera(intrinsics, near / scale, far / scale, "depth")
-        image = self._query.RenderDepthImage(camera, self._world_id, self._unit_pose(X_OC, scale))
+        scene = self._depth_scene
+        image = scene.query.RenderDepthImage(camera, scene.world_id, self._unit_pose(X_OC, scale))
         depth = np.array(image.data, dtype=np.float32, copy=True).reshape(intrinsics.height, intrinsics.width)
         depth[~np.isfinite(depth) | (depth <= 0)] = np.nan
         return depth * np.float32(scale)
@@ -169,5 +184,8 @@ class MeshRenderer:
                      near: float = 0.01, far: float = 10.0) -> np.ndarray:
         """RGB ``(H, W, 3)`` uint8 image of the scaled mesh from ``X_OC`` (see :meth:`render_depth`)."""
         camera = self._camera(intrinsics, near / scale, far / scale, "color")
-        image = self._query.RenderColorImage(camera, self._world_id, self._unit_pose(X_OC, scale))
+        if self._color_scene is None:  # a textured mesh's first colour render: its textured scene
+            self._color_scene = _Scene(self._tmp.name, "textured", self._mesh, True, self._rgba)
+        scene = self._color_scene
+        image = scene.query.RenderColorImage(camera, scene.world_id, self._unit_pose(X_OC, scale))
         return np.array(image.data, copy=True).reshape(intrinsics.height, intrinsics.width, 4)[..., :3]
