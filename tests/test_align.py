@@ -249,8 +249,11 @@ def test_flip_hypotheses_fix_the_mug_flip(meshes):
         load_config(AlignConfig, "refine_hypotheses: 0")
     with pytest.raises(ConfigError, match="refine_keep >= 1"):
         load_config(AlignConfig, "refine_keep: 0")
-    with pytest.raises(ConfigError, match="free_space_weight and selection_color_weight must be >= 0"):
+    with pytest.raises(ConfigError, match="free_space_weight, selection_color_weight and selection_print_weight "
+                                          "must be >= 0"):
         load_config(AlignConfig, "free_space_weight: -0.5")
+    with pytest.raises(ConfigError, match="selection_print_weight must be >= 0, got 0.5, 1.0, -1.0"):
+        load_config(AlignConfig, "selection_print_weight: -1.0")
 
 
 # --- selection among refined hypotheses (drake_twin/twin/align/select.py) ---------------

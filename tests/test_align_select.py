@@ -115,6 +115,27 @@ def test_albedo_image_is_the_texture_without_the_lights(scene):
     assert len(np.unique(color[seen].reshape(-1, 3), axis=0)) > 20  # the lit render is shaded
 
 
+def test_textured_renderer_depth_is_the_bare_meshs_and_its_colour_the_texture(scene):
+    """A textured mesh's depth is rendered from its bare copy (no texture written for depth:
+    the renderer's set-up was ~0.45 s of a textured alignment with a 2048x2048 texture); its
+    colour from the textured scene, built at the first colour render."""
+    mesh, X_WO, obs, crop, renderer, sampler = scene
+    bare = MeshRenderer(trimesh.Trimesh(mesh.vertices, mesh.faces, process=False))
+    assert renderer.textured and not bare.textured
+    depth, color = _render(renderer, crop, X_WO)
+    depth_bare, color_bare = _render(bare, crop, X_WO)
+    seen = np.isfinite(depth)
+    # the same geometry in the same kind of scene: the same depth image, bit for bit
+    assert seen.sum() > 1000 and np.array_equal(seen, np.isfinite(depth_bare))
+    assert np.array_equal(depth[seen], depth_bare[seen])
+    # the -y face's blue band is in view, dimly lit (~(10, 10, 49)): pixels with blue above twice
+    # red in the textured colour (measured 0.12 of the seen), none in the bare grey
+    def blue(c):
+        c = c[seen].astype(int)
+        return np.mean((c[:, 2] > 2 * c[:, 0] + 15) & (c[:, 2] > 30))
+    assert blue(color) > 0.05 and blue(color_bare) == 0.0, (blue(color), blue(color_bare))
+
+
 def test_chroma_agreement_ignores_shading(scene):
     """Chromaticity is the same on a lit and a dim face: the observed colour darkened by 0.3
     to 1.0 per pixel (a smooth ramp) correlates with the albedo as before."""
@@ -197,10 +218,22 @@ def test_box_turn_seeds_every_60_degrees():
         box_turn_seeds(X_WO, SCALE, center_O, axes=(3,))
 
 
-def test_color_agreement_equals_its_per_group_formula(scene):
-    """The grouped z-scores by bincount are the formula of the docstring, group by group: a
-    plain loop over the groups (mean and population std of each, floored at 1 grey level,
-    groups of < 10 pixels left out) gives the same correlation to float rounding (1e-12)."""
+def _interior_loop(groups: np.ndarray, both: np.ndarray) -> np.ndarray:
+    """The pixels of ``both`` whose 8 neighbours are all in ``both`` with the same group label, by a plain loop."""
+    labels = np.full(both.shape, -1)
+    labels[both] = groups
+    inside = []
+    for v, u in zip(*np.nonzero(both)):
+        patch = labels[max(v - 1, 0): v + 2, max(u - 1, 0): u + 2]
+        inside.append(patch.shape == (3, 3) and np.all(patch == labels[v, u]))
+    return np.array(inside)
+
+
+def test_color_agreement_equals_its_pooled_formula(scene):
+    """The pooled grey correlation by bincount is the formula of the docstring, group by
+    group: a plain loop over the interior pixels of each normal group (its 8 neighbours in
+    the same group; groups of < 10 such pixels left out) computing sum_g n_g cov_g /
+    sum_g n_g max(s_g, 1) max(s'_g, 1) gives the same value to float rounding (1e-12)."""
     from drake_twin.twin.align.select import _normal_groups
 
     mesh, X_WO, obs, crop, renderer, sampler = scene
@@ -209,14 +242,42 @@ def test_color_agreement_equals_its_per_group_formula(scene):
         depth, color = _render(renderer, crop, X)
         both = np.isfinite(depth) & crop.mask & ~crop.ignore
         groups = _normal_groups(depth, crop, both, 2.0)
+        inside = _interior_loop(groups, both)
         a_all = color.astype(float)[both].mean(axis=1)
         b_all = crop.color.astype(float)[both].mean(axis=1)
-        products = []
-        for g in np.unique(groups):
-            members = groups == g
+        covariance, spread = 0.0, 0.0
+        for g in np.unique(groups[inside]):
+            members = inside & (groups == g)
             if members.sum() < 10:
                 continue
             a, b = a_all[members], b_all[members]
-            products.append(((a - a.mean()) / max(a.std(), 1.0)) * ((b - b.mean()) / max(b.std(), 1.0)))
-        expected = float(np.concatenate(products).mean())
-        assert color_agreement(color, depth, crop) == pytest.approx(expected, abs=1e-12)
+            covariance += np.sum((a - a.mean()) * (b - b.mean()))
+            spread += members.sum() * max(a.std(), 1.0) * max(b.std(), 1.0)
+        assert color_agreement(color, depth, crop) == pytest.approx(covariance / spread, abs=1e-12)
+
+
+def test_color_agreement_ignores_a_groups_border(scene):
+    """A group's border mixes in what lies beyond it (the background, another face's light, a
+    smoothed hole wall's): an observation that is the albedo's grey print times a gain per
+    normal group, except on the groups' border pixels where it is the opposite (255 - value),
+    correlates fully over the groups' interiors; over all pixels the border pulls it down."""
+    from drake_twin.twin.align.select import _group_interiors, _normal_groups
+
+    mesh, X_WO, obs, crop, renderer, sampler = scene
+    depth, _ = _render(renderer, crop, X_WO)
+    albedo = albedo_image(sampler, depth, crop, X_WO, SCALE)
+    both = np.isfinite(depth) & crop.mask & ~crop.ignore
+    groups = _normal_groups(depth, crop, both, 2.0)
+    groups -= groups.min()
+    inside = _group_interiors(groups, both, both.shape)
+    gain = 0.3 + 0.7 * (groups % 3) / 2.0  # the camera's lights: another gain on each face
+    grey = np.nan_to_num(albedo).mean(axis=2)[both]
+    value = np.where(inside, gain * grey, 255.0 - gain * grey)
+    observed = np.zeros_like(crop.color)
+    observed[both] = np.clip(value, 0, 255).astype(np.uint8)[:, None]
+    mixed = dataclasses.replace(crop, color=observed)
+    # interiors: 1 up to the 8-bit rounding of the observation (measured 0.989); all pixels:
+    # the border's opposite values (13 % of the shared pixels here) take it to 0.29
+    interior = color_agreement(albedo, depth, mixed)
+    everything = color_agreement(albedo, depth, mixed, interiors=False)
+    assert interior > 0.98 and interior - everything > 0.2, (interior, everything)

@@ -207,10 +207,11 @@ def test_transferred_texture_carries_the_print():
                            crop)
     blank = MeshRenderer(mesh_G)
     flat = color_agreement(blank.render_color(X_GC, K, scale=extent), blank.render_depth(X_GC, K, scale=extent), crop)
-    # measured 0.17 vs 0.06: the average runs over all shared pixels and only the holes face
-    # has print, so the scale is small, but the blurred, shifted texture agrees where the
-    # bare mesh (its facets' shading only) does not
-    assert same > 0.1 and same - flat > 0.08 and abs(flat) < 0.1, (same, flat)
+    # measured 0.59 vs -0.05 (0.17 vs 0.06 before the correlation was pooled over the groups:
+    # the holes face, the only one with print, now counts by its contrast, the plain faces'
+    # noise little): the blurred, shifted texture agrees where the bare mesh (its facets'
+    # shading only) does not
+    assert same > 0.4 and same - flat > 0.3 and abs(flat) < 0.15, (same, flat)
 
 
 def test_rows_option_selects_and_rejects_names():

@@ -92,7 +92,8 @@ def _selection_score(renderer: MeshRenderer, crop, X_WO: np.ndarray, scale: floa
     _, depth = _model_partial(renderer, crop, X_WO, scale, radius_O)
     score = view_score(depth, crop, config)
     if sampler is not None and config.selection_color_weight > 0 and np.isfinite(score):
-        return float(score + config.selection_color_weight * texture_agreement(sampler, depth, crop, X_WO, scale))
+        agreement = texture_agreement(sampler, depth, crop, X_WO, scale, print_weight=config.selection_print_weight)
+        return float(score + config.selection_color_weight * agreement)
     if renderer.textured and config.selection_color_weight > 0 and np.isfinite(score):
         z = float((invert(crop.X_WV) @ X_WO)[2, 3])
         color = renderer.render_color(invert(invert(crop.X_WV) @ X_WO), crop.intrinsics, scale=scale,

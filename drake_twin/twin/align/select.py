@@ -105,37 +105,60 @@ def _normal_groups(depth_r: np.ndarray, crop, select: np.ndarray, bins: float) -
     return (q[:, 0] * 17 + q[:, 1]) * 17 + q[:, 2]
 
 
+def _group_interiors(groups: np.ndarray, select: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """``(N,)`` bool over the pixels ``select``: True where all 8 neighbours of the pixel are
+    selected and carry its normal-group label ``groups (N,)``. A group's border mixes in
+    what lies beyond it: the background at the silhouette, another face's light at a crease,
+    and where a generated mesh's smoothed hole wall tilts into a face's group, that face's
+    shading (on the foam brick it made the quarter turn's print correlate better than the
+    truth's)."""
+    image = np.full(shape, -1.0, dtype=np.float32)  # labels < 2**24: exact in float32
+    image[select] = groups
+    kernel = np.ones((3, 3), np.uint8)
+    low = cv2.erode(image, kernel, borderType=cv2.BORDER_CONSTANT, borderValue=-1.0)[select]
+    high = cv2.dilate(image, kernel, borderType=cv2.BORDER_CONSTANT, borderValue=-1.0)[select]
+    return (low == groups) & (high == groups)
+
+
 def color_agreement(color_r: np.ndarray, depth_r: np.ndarray, crop, *, bins: float = 2.0, min_std: float = 1.0,
-                    min_pixels: int = 50) -> float:
+                    min_pixels: int = 50, interiors: bool = True) -> float:
     """Correlation ``[-1, 1]`` of the rendered grey levels (from ``color_r (h, w, 3)``) and
     the observed crop's on the object's pixels both see, *within* groups of pixels whose
-    rendered surface faces the same way: each group's values are turned into z-scores in
-    both images, and the products averaged over all pixels. Inside such a group the lights
-    shade the surface alike (up to a gain), so what is compared is the print (text, a
-    label, holes), not the renderer's lights against the camera's, and a dimly lit face
-    counts as much as a bright one. A group's spread is floored at ``min_std`` grey levels
-    (a flat face's quantisation is no evidence). 0 where fewer than ``min_pixels`` are
-    shared. (Blurring both images first, or a floor of 4-8 grey levels, selected the right
-    pose less often in the measurement of benchmarks/results/alignment.md.)"""
+    rendered surface faces the same way, pooled over the groups: ``sum_g n_g cov_g /
+    sum_g n_g s_g s'_g`` (``n_g`` pixels, ``cov_g`` the covariance of the two images' grey
+    levels in group g, ``s_g``, ``s'_g`` their standard deviations). Inside such a group the
+    lights shade the surface alike (up to a gain), so what is compared is the print (text,
+    a label, holes), not the renderer's lights against the camera's. Pooled, a group counts
+    by the print's contrast in both images: a plain face (its spread at the ``min_std`` floor
+    of grey levels, quantisation and sensor noise) adds little either way, where the former
+    mean of per-group z-score products gave its noise a print's weight. With ``interiors``
+    only the pixels inside their group count (:func:`_group_interiors`). 0 where fewer than
+    ``min_pixels`` are shared. (On the 213 recorded Table I trials with a right refined start,
+    pooled over interiors at half the hue's weight the selection picked one in 208, the former
+    mean at full weight in 205: alignment.md, session 6. Blurring both images first, or a
+    floor of 4-8 grey levels, selected the right pose less often in earlier measurements.)"""
     both = np.isfinite(depth_r) & crop.mask & ~crop.ignore
     if np.count_nonzero(both) < min_pixels:
         return 0.0
     groups = _normal_groups(depth_r, crop, both, bins)
     groups -= groups.min()  # small non-negative integers: counted by bincount, no sort
-    count = np.bincount(groups)
-    keep = count[groups] >= 10  # a handful of edge pixels has no meaningful mean
+    keep = np.ones(len(groups), dtype=bool)
+    if interiors:
+        keep = _group_interiors(groups, both, both.shape)
+    count = np.bincount(groups[keep], minlength=groups.max() + 1)
+    keep &= count[groups] >= 10  # a handful of pixels has no meaningful mean
     if np.count_nonzero(keep) < min_pixels:
         return 0.0
     a = np.asarray(color_r, dtype=float)[both][keep].mean(axis=1)
     b = np.asarray(crop.color, dtype=float)[both][keep].mean(axis=1)
     label = groups[keep]
-    n = np.maximum(np.bincount(label, minlength=len(count)), 1).astype(float)  # 1: a group left out, never indexed
-    for x in (a, b):  # z-scores within each group: a dim face's print counts as much as a lit one's
-        mean = np.bincount(label, x, minlength=len(count)) / n
-        x -= mean[label]
-        std = np.sqrt(np.bincount(label, x * x, minlength=len(count)) / n)
-        x /= np.maximum(std, min_std)[label]  # a face with less spread is flat: its noise is no evidence
-    return float(np.mean(a * b))
+    members = np.bincount(label, minlength=len(count)).astype(float)
+    n = np.maximum(members, 1.0)  # 1: a group left out, never indexed
+    spread = []
+    for x in (a, b):  # deviations from each group's mean: the group's shading gain is not compared
+        x -= (np.bincount(label, x, minlength=len(count)) / n)[label]
+        spread.append(np.maximum(np.sqrt(np.bincount(label, x * x, minlength=len(count)) / n), min_std))
+    return float(np.sum(a * b) / np.sum(members * spread[0] * spread[1]))  # sum_g n_g cov_g / sum_g n_g s_g s'_g
 
 
 class TextureSampler:
@@ -237,13 +260,14 @@ def chroma_agreement(albedo: np.ndarray, depth_r: np.ndarray, crop, *, sigma: fl
     return float(np.mean((a * b).sum(axis=0) / np.maximum(den, 1e-12)))
 
 
-def texture_agreement(sampler: TextureSampler, depth_r: np.ndarray, crop, X_WO: np.ndarray, scale: float) -> float:
+def texture_agreement(sampler: TextureSampler, depth_r: np.ndarray, crop, X_WO: np.ndarray, scale: float, *,
+                      print_weight: float = 0.5) -> float:
     """How well the texture of the surface a hypothesis shows matches the observed colour,
-    ``[-2, 2]``: :func:`chroma_agreement` (hue) plus :func:`color_agreement` (the grey-level
-    print within groups of alike-facing pixels) of its :func:`albedo_image`. The hue tells
-    the mustard bottle's front label from its back one, the grey print the foam brick's
-    holes; on the recorded trials the sum picked the right refined start in 92 of 93 where
-    one was among them, hue alone in 91, the grey print of the lit render (the former term) in 90
-    (benchmarks/results/alignment.md)."""
+    ``[-1 - w, 1 + w]``: :func:`chroma_agreement` (hue) plus ``print_weight`` times
+    :func:`color_agreement` (the grey-level print within groups of alike-facing pixels) of
+    its :func:`albedo_image`. The hue tells the mustard bottle's front label from its back
+    one, the grey print the foam brick's holes. On the 213 recorded Table I trials with a
+    right refined start (alignment.md, session 6) the selection picked one in 208 with the
+    pooled print at weight 0.5, 204 at weight 1; the former per-group mean 205 at 1."""
     albedo = albedo_image(sampler, depth_r, crop, X_WO, scale)
-    return chroma_agreement(albedo, depth_r, crop) + color_agreement(albedo, depth_r, crop)
+    return chroma_agreement(albedo, depth_r, crop) + print_weight * color_agreement(albedo, depth_r, crop)
