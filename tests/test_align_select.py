@@ -152,6 +152,37 @@ def test_chroma_agreement_ignores_shading(scene):
     assert chroma_agreement(albedo, np.full_like(depth, np.nan), crop) == 0.0
 
 
+def test_chroma_agreement_on_the_objects_window_equals_the_whole_image(scene):
+    """chroma_agreement blurs and erodes only a window around the object (its bounding box
+    plus the kernel's reach): the same value to float rounding as the whole-image formula
+    (normalised Gaussian blur of both images within the shared pixels, 1-px erosion, the
+    mean Pearson correlation of the two chromaticity channels), here for a pose whose
+    window does not touch the image border (columns 85-236 of 320) and one cut by it
+    (181-319)."""
+    import cv2
+
+    mesh, X_WO, obs, crop, renderer, sampler = scene
+    X_edge = X_WO.copy()
+    X_edge[:3, 3] += crop.X_WV[:3, :3] @ [0.09, 0.0, 0.0]  # moved right in the view: the silhouette leaves the crop
+    anywhere = dataclasses.replace(crop, mask=np.ones_like(crop.mask))  # shared wherever the model shows
+    for X, crop in ((X_WO, crop), (X_edge, anywhere)):
+        depth, _ = _render(renderer, crop, X)
+        albedo = albedo_image(sampler, depth, crop, X, SCALE)
+        both = np.isfinite(depth) & crop.mask & ~crop.ignore
+        inner = cv2.erode(both.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+        weight = cv2.GaussianBlur(both.astype(np.float32), (0, 0), 1.0)
+        values = []
+        for image in (np.nan_to_num(albedo).astype(np.float32), crop.color.astype(np.float32)):
+            blurred = cv2.GaussianBlur(np.where(both[..., None], image, 0).astype(np.float32), (0, 0), 1.0)
+            image = (blurred / np.maximum(weight, 1e-6)[..., None])[inner]
+            chroma = image[:, :2] / np.maximum(image.sum(axis=1, keepdims=True), 1.0)
+            values.append(chroma - chroma.mean(axis=0))
+        a, b = values
+        expected = np.mean((a * b).sum(axis=0) / np.sqrt((a * a).sum(axis=0) * (b * b).sum(axis=0)))
+        assert both.sum() > 500
+        assert chroma_agreement(albedo, depth, crop) == pytest.approx(expected, abs=1e-12)
+
+
 def test_hue_tells_the_half_turned_label_apart(scene):
     """The half turn about z shows the red band where the blue one is: the same geometry and
     grey print (the former term, the lit render's grey levels, scores both alike), opposite hue."""

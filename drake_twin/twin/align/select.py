@@ -93,13 +93,27 @@ def view_score(depth_r: np.ndarray, crop, config: AlignConfig) -> float:
     return config.silhouette_weight * iou - config.depth_weight * residual - config.free_space_weight * violation
 
 
+def _window(select: np.ndarray, margin: int) -> tuple[slice, slice]:
+    """The rows and columns of the bounding box of ``select (h, w)`` grown by ``margin``
+    pixels (clipped to the image): image operations whose reach is ``margin`` pixels give
+    the same values on ``select`` inside it as on the whole image, at a fraction of the cost
+    (an object fills a few percent of a 320x240 crop)."""
+    rows, cols = np.flatnonzero(select.any(axis=1)), np.flatnonzero(select.any(axis=0))
+    if len(rows) == 0:
+        return slice(0, 0), slice(0, 0)
+    return (slice(max(rows[0] - margin, 0), rows[-1] + margin + 1),
+            slice(max(cols[0] - margin, 0), cols[-1] + margin + 1))
+
+
 def _normal_groups(depth_r: np.ndarray, crop, select: np.ndarray, bins: float) -> np.ndarray:
     """Integer label ``(N,)`` of the rendered surface normal's direction at the pixels
     ``select``: the V-frame normal (from the rendered depth's image gradients) rounded
     on a grid of ``1 / bins``, so one label spans about ``60 / bins`` degrees."""
-    p = crop.rays * np.where(np.isfinite(depth_r), depth_r, np.nan)[..., None]
+    window = _window(select, 1)  # the gradients reach one pixel
+    depth = depth_r[window]
+    p = crop.rays[window] * np.where(np.isfinite(depth), depth, np.nan)[..., None]
     du, dv = np.gradient(p, axis=1), np.gradient(p, axis=0)
-    n = np.cross(du, dv)[select]
+    n = np.cross(du, dv)[select[window]]
     n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
     q = np.rint(np.nan_to_num(n) * bins).astype(np.int64) + 8
     return (q[:, 0] * 17 + q[:, 1]) * 17 + q[:, 2]
@@ -112,11 +126,13 @@ def _group_interiors(groups: np.ndarray, select: np.ndarray, shape: tuple[int, i
     and where a generated mesh's smoothed hole wall tilts into a face's group, that face's
     shading (on the foam brick it made the quarter turn's print correlate better than the
     truth's)."""
-    image = np.full(shape, -1.0, dtype=np.float32)  # labels < 2**24: exact in float32
-    image[select] = groups
+    window = _window(select, 1)
+    inside = select[window]
+    image = np.full(inside.shape, -1.0, dtype=np.float32)  # labels < 2**24: exact in float32
+    image[inside] = groups
     kernel = np.ones((3, 3), np.uint8)
-    low = cv2.erode(image, kernel, borderType=cv2.BORDER_CONSTANT, borderValue=-1.0)[select]
-    high = cv2.dilate(image, kernel, borderType=cv2.BORDER_CONSTANT, borderValue=-1.0)[select]
+    low = cv2.erode(image, kernel, borderType=cv2.BORDER_CONSTANT, borderValue=-1.0)[inside]
+    high = cv2.dilate(image, kernel, borderType=cv2.BORDER_CONSTANT, borderValue=-1.0)[inside]
     return (low == groups) & (high == groups)
 
 
@@ -245,13 +261,18 @@ def chroma_agreement(albedo: np.ndarray, depth_r: np.ndarray, crop, *, sigma: fl
     :func:`color_agreement` of the rendered colour in 47). 0 where fewer than
     ``min_pixels`` are shared."""
     both = np.isfinite(depth_r) & crop.mask & ~crop.ignore
+    if np.count_nonzero(both) < min_pixels:
+        return 0.0
+    window = _window(both, int(np.ceil(4.0 * sigma)) + erode + 1)  # the blur's kernel reaches 4 sigma
+    both = both[window]
     inner = both
     if erode:
         inner = cv2.erode(both.astype(np.uint8), np.ones((3, 3), np.uint8), iterations=erode).astype(bool)
     if np.count_nonzero(inner) < min_pixels:
         return 0.0
     values = []
-    for image in (np.nan_to_num(np.asarray(albedo, dtype=np.float32)), np.asarray(crop.color, dtype=np.float32)):
+    for image in (np.nan_to_num(np.asarray(albedo, dtype=np.float32)[window]),
+                  np.asarray(crop.color, dtype=np.float32)[window]):
         image = _masked_blur(image, both, sigma)[inner]
         chroma = image[:, :2] / np.maximum(image.sum(axis=1, keepdims=True), 1.0)
         values.append(chroma - chroma.mean(axis=0))
