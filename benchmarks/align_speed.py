@@ -1,12 +1,14 @@
 """Speed of the two-stage alignment and of the whole twin, fast coarse path vs the reference.
 
     .venv/bin/python benchmarks/align_speed.py [--trials N] [--seed S] [--rows NAME ...]
-        [--out benchmarks/results/align_speed.md]
+        [--texture none|transferred] [--out benchmarks/results/align_speed.md]
 
 Not part of ``make test`` (it takes minutes). For every Table I row (the paper's
 objects, free on the table, and the mug held by the Gen3 Lite) and trial, the
 observation and the "generated" mesh are made exactly as ``benchmarks/alignment.py``
-makes them; then the twin is built twice from the same inputs with
+makes them (``--texture transferred``: textured as Table I's column is, Hunyuan3D-Paint's
+stand-in, so the selection's texture terms are timed too; default ``none``, bare meshes, as
+the earlier results were measured); then the twin is built twice from the same inputs with
 :func:`drake_twin.twin.builder.build_twin` (a mesh source that hands over the
 generated mesh, so mesh generation is excluded):
 
@@ -62,9 +64,10 @@ class _GivenMesh:
         return SourceMesh(self._mesh.copy(), "benchmark", "generated", False)
 
 
-def _trials(library: str, held: bool, trials: int, seed: int):
+def _trials(library: str, held: bool, trials: int, seed: int, texture: bool = False):
     """Yield ``(trial, view, mask, X_WO, mesh_G, c_G, extent, points, sym, exclude)`` as
-    ``alignment.run_row`` makes them (same seeds, so the same observations)."""
+    ``alignment.run_row`` makes them (same seeds, so the same observations; ``texture``:
+    the generated mesh textured from the true one as there)."""
     from drake_twin.world import build_world, load_scenario
 
     world = build_world(load_scenario(table_i._scenario(library, held)))
@@ -91,6 +94,8 @@ def _trials(library: str, held: bool, trials: int, seed: int):
         if np.count_nonzero(mask & np.isfinite(rendered.view.depth)) < 200:
             continue
         mesh_G, c_G, extent = table_i.generated_mesh(true_mesh, rng)
+        if texture:
+            mesh_G = table_i.transfer_texture(mesh_G, true_mesh, c_G, extent, rng)
         yield trial, rendered.view, mask, X_WO, mesh_G, c_G, extent, points, sym, exclude
 
 
@@ -114,11 +119,11 @@ def _twin(path: str, view, mask, mesh_G, exclude, trial: int, out_dir: pathlib.P
     return twin, renders[0]
 
 
-def run_row(library: str, held: bool, trials: int, seed: int) -> dict:
+def run_row(library: str, held: bool, trials: int, seed: int, texture: bool = False) -> dict:
     rows = {path: [] for path in PATHS}
     with tempfile.TemporaryDirectory(prefix="drake_twin_align_speed_") as tmp:
         for k, (trial, view, mask, X_WO, mesh_G, c_G, extent, points, sym, exclude) in enumerate(
-                _trials(library, held, trials, seed)):
+                _trials(library, held, trials, seed, texture)):
             for path in PATHS if k % 2 == 0 else PATHS[::-1]:
                 twin, renders = _twin(path, view, mask, mesh_G, exclude, trial, pathlib.Path(tmp) / path)
                 t = twin.timings
@@ -151,6 +156,8 @@ def main(argv=None) -> int:
     parser.add_argument("--trials", type=int, default=2)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--rows", nargs="*", default=None, help=f"row names, from: {[r[0] for r in ROWS]}")
+    parser.add_argument("--texture", choices=("none", "transferred"), default="none",
+                        help="generated meshes bare (default) or textured from the true one, as Table I's are")
     parser.add_argument("--out", type=pathlib.Path, default=None, help="Markdown table (printed when omitted)")
     args = parser.parse_args(argv)
     names = [r[0] for r in ROWS]
@@ -162,7 +169,7 @@ def main(argv=None) -> int:
     for name, library, held in ROWS:
         if args.rows and name not in args.rows:
             continue
-        rows = run_row(library, held, args.trials, args.seed)
+        rows = run_row(library, held, args.trials, args.seed, args.texture == "transferred")
         for path in PATHS:
             totals[path] += rows[path]
         lines.append(line(f"{name} ({library})", rows, os.getloadavg()[0]))
@@ -170,6 +177,7 @@ def main(argv=None) -> int:
     lines.append(line("**all**", totals, os.getloadavg()[0]))
     text = "\n".join([
         f"Alignment speed, reference vs fast coarse path: {args.trials} trial(s) per row, seed {args.seed}, "
+        f"generated meshes {'textured' if args.texture == 'transferred' else 'untextured'}, "
         f"{time.perf_counter() - start:.0f} s on {os.cpu_count()} cores; 'load' is the 1-min load average after "
         "the row. Times are means per object; whole twin = total build_twin time minus mesh generation.",
         "", *lines, ""])

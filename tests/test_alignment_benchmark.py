@@ -252,3 +252,19 @@ def test_speed_benchmark_draws_the_table_i_held_observations():
     # the same computation on the same draws: equal up to float error
     np.testing.assert_allclose(X_WO, X_expected, atol=1e-9)
     assert mask.any()
+
+
+def test_speed_benchmark_rejects_an_unknown_texture_choice(capsys):
+    """--texture names the generated meshes' texture: a typo is an argparse error (exit 2)
+    naming the valid choices, before any row runs."""
+    import sys
+
+    sys.path.insert(0, str(_PATH.parent))
+    try:
+        import align_speed
+    finally:
+        sys.path.remove(str(_PATH.parent))
+    with pytest.raises(SystemExit) as exit_info:
+        align_speed.main(["--texture", "painted"])
+    assert exit_info.value.code == 2
+    assert "invalid choice: 'painted' (choose from 'none', 'transferred')" in capsys.readouterr().err
