@@ -41,6 +41,7 @@ _RENDERER_NAME = "hypotheses_vtk"
 
 
 def _has_texture(mesh: trimesh.Trimesh) -> bool:
+    """Whether ``mesh`` carries a UV-mapped texture (what a textured OBJ export writes)."""
     visual = mesh.visual
     return isinstance(visual, trimesh.visual.TextureVisuals) and getattr(visual, "uv", None) is not None
 
