@@ -300,7 +300,7 @@ def test_color_agreement_ignores_a_groups_border(scene):
     both = np.isfinite(depth) & crop.mask & ~crop.ignore
     groups = _normal_groups(depth, crop, both, 2.0)
     groups -= groups.min()
-    inside = _group_interiors(groups, both, both.shape)
+    inside = _group_interiors(groups, both)
     gain = 0.3 + 0.7 * (groups % 3) / 2.0  # the camera's lights: another gain on each face
     grey = np.nan_to_num(albedo).mean(axis=2)[both]
     value = np.where(inside, gain * grey, 255.0 - gain * grey)

@@ -119,7 +119,7 @@ def _normal_groups(depth_r: np.ndarray, crop, select: np.ndarray, bins: float) -
     return (q[:, 0] * 17 + q[:, 1]) * 17 + q[:, 2]
 
 
-def _group_interiors(groups: np.ndarray, select: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+def _group_interiors(groups: np.ndarray, select: np.ndarray) -> np.ndarray:
     """``(N,)`` bool over the pixels ``select``: True where all 8 neighbours of the pixel are
     selected and carry its normal-group label ``groups (N,)``. A group's border mixes in
     what lies beyond it: the background at the silhouette, another face's light at a crease,
@@ -160,7 +160,7 @@ def color_agreement(color_r: np.ndarray, depth_r: np.ndarray, crop, *, bins: flo
     groups -= groups.min()  # small non-negative integers: counted by bincount, no sort
     keep = np.ones(len(groups), dtype=bool)
     if interiors:
-        keep = _group_interiors(groups, both, both.shape)
+        keep = _group_interiors(groups, both)
     count = np.bincount(groups[keep], minlength=groups.max() + 1)
     keep &= count[groups] >= 10  # a handful of pixels has no meaningful mean
     if np.count_nonzero(keep) < min_pixels:
