@@ -115,3 +115,25 @@ def test_sensor_dropouts_at_an_occluder_edge_are_not_compared(scene):
 def test_dropout_band_width_is_checked():
     with pytest.raises(ValueError, match="occluder_dropout_px must be >= 0"):
         AlignConfig(occluder_dropout_px=-1.0)
+
+
+def test_icp_gives_one_result_per_input():
+    """The same clouds registered again give the same pose bit for bit (ICP's sums run on
+    one open3d thread). On open3d's default two threads 8 repeats of this registration
+    (20k points of a box, 2 mm voxels) differed by up to 4e-17: a parallel reduction's order."""
+    import open3d as o3d
+
+    from drake_twin.twin.align.refine import register
+
+    mesh = trimesh.creation.box((0.08, 0.05, 0.03))
+    p, _ = trimesh.sample.sample_surface(mesh, 20000, seed=1)
+    q = (p @ rotation_from_rpy([0.05, -0.03, 0.1]).T + [0.004, -0.003, 0.002]
+         + np.random.default_rng(0).normal(0.0, 5e-4, p.shape))
+    before = o3d.utility.get_max_threads()
+    poses = [register(p, q, AlignConfig(), np.random.default_rng(0), voxel=0.002, use_ransac=False)[0].T_W
+             for _ in range(12)]
+    assert o3d.utility.get_max_threads() == before  # the caller's thread limit is restored
+    assert all(np.array_equal(T, poses[0]) for T in poses)
+    # and it is a registration, not a no-op: the 0.1 rad yaw is recovered within 5 mrad (noise 0.5 mm)
+    yaw = np.arctan2(poses[0][1, 0], poses[0][0, 0])
+    assert abs(yaw - 0.1) < 5e-3

@@ -2,10 +2,18 @@
 
 open3d's RANSAC draws from open3d's own process-wide generator; it is seeded from the
 caller's ``rng`` right before every call, which is the only handle open3d offers.
+
+ICP and its evaluation run on one open3d thread (:func:`_one_thread`): their sums over
+correspondences are TBB parallel reductions whose order changes from call to call, so
+the same inputs gave poses differing by ~1e-14, and a near-tie further on could turn
+that into another result (Table I's held mug, trial 3: one of four identical runs chose
+a different start). On one thread a seed gives one result; Table I's alignments took
+2 % longer (A/B in one process, 4 rows x 6 runs).
 """
 
 from __future__ import annotations
 
+import contextlib
 from dataclasses import dataclass
 
 import numpy as np
@@ -57,6 +65,19 @@ class Registration:
     fitness: float
 
 
+@contextlib.contextmanager
+def _one_thread():
+    """open3d limited to one CPU thread inside the block, its former limit restored after."""
+    import open3d as o3d
+
+    before = o3d.utility.get_max_threads()
+    o3d.utility.set_max_threads(1)
+    try:
+        yield
+    finally:
+        o3d.utility.set_max_threads(before)
+
+
 def _cloud(p: np.ndarray, voxel: float):
     import open3d as o3d
 
@@ -77,8 +98,9 @@ def _icp(source, target, init: np.ndarray, threshold: float, config: AlignConfig
     import open3d as o3d
 
     reg = o3d.pipelines.registration
-    result = reg.registration_icp(source, target, threshold, init, reg.TransformationEstimationPointToPlane(),
-                                  reg.ICPConvergenceCriteria(max_iteration=config.icp_iterations))
+    with _one_thread():  # a deterministic sum (module docstring)
+        result = reg.registration_icp(source, target, threshold, init, reg.TransformationEstimationPointToPlane(),
+                                      reg.ICPConvergenceCriteria(max_iteration=config.icp_iterations))
     return Registration(np.asarray(result.transformation).copy(), float(result.inlier_rmse), float(result.fitness))
 
 
@@ -109,6 +131,7 @@ def evaluate(p_source: np.ndarray, p_target: np.ndarray, threshold: float, voxel
     """``(rmse, fitness)`` of ``p_source`` against ``p_target`` as they lie."""
     import open3d as o3d
 
-    result = o3d.pipelines.registration.evaluate_registration(_cloud(p_source, voxel), _cloud(p_target, voxel),
-                                                              threshold, np.eye(4))
+    source, target = _cloud(p_source, voxel), _cloud(p_target, voxel)
+    with _one_thread():
+        result = o3d.pipelines.registration.evaluate_registration(source, target, threshold, np.eye(4))
     return float(result.inlier_rmse), float(result.fitness)
