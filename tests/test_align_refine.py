@@ -117,23 +117,33 @@ def test_dropout_band_width_is_checked():
         AlignConfig(occluder_dropout_px=-1.0)
 
 
-def test_icp_gives_one_result_per_input():
-    """The same clouds registered again give the same pose bit for bit (ICP's sums run on
-    one open3d thread). On open3d's default two threads 8 repeats of this registration
-    (20k points of a box, 2 mm voxels) differed by up to 4e-17: a parallel reduction's order."""
+def test_registration_gives_one_result_per_seed():
+    """The same clouds and seed registered again give the same poses bit for bit (RANSAC
+    and ICP on one open3d thread). A brick's partial view, 12.5k model points onto 2k
+    observed ones (1 mm noise), the proportions of Table I's first registration: on
+    open3d's default two threads repeats of it differed by up to 2 mm (RANSAC's threads
+    draw from the seeded generator in a varying order; ICP's parallel sums differed by
+    ~1e-17 on their own)."""
     import open3d as o3d
 
     from drake_twin.twin.align.refine import register
 
-    mesh = trimesh.creation.box((0.08, 0.05, 0.03))
-    p, _ = trimesh.sample.sample_surface(mesh, 20000, seed=1)
-    q = (p @ rotation_from_rpy([0.05, -0.03, 0.1]).T + [0.004, -0.003, 0.002]
-         + np.random.default_rng(0).normal(0.0, 5e-4, p.shape))
+    mesh = trimesh.creation.box((0.05, 0.052, 0.075))
+    rng = np.random.default_rng(5)
+    p, faces = trimesh.sample.sample_surface(mesh, 25000, seed=5)
+    view = rng.normal(size=3)
+    view /= np.linalg.norm(view)
+    source = p[mesh.face_normals[faces] @ view > 0.1]
+    q, faces = trimesh.sample.sample_surface(mesh, 4000, seed=105)
+    target = q[mesh.face_normals[faces] @ view > 0.1]
+    R = rotation_from_rpy(rng.normal(0.0, 0.3, 3))
+    target = target @ R.T + rng.normal(0.0, 0.01, 3) + rng.normal(0.0, 1e-3, target.shape)
     before = o3d.utility.get_max_threads()
-    poses = [register(p, q, AlignConfig(), np.random.default_rng(0), voxel=0.002, use_ransac=False)[0].T_W
-             for _ in range(12)]
+    runs = [[r.T_W for r in register(source, target, AlignConfig(), np.random.default_rng(0), voxel=0.003)]
+            for _ in range(6)]
     assert o3d.utility.get_max_threads() == before  # the caller's thread limit is restored
-    assert all(np.array_equal(T, poses[0]) for T in poses)
-    # and it is a registration, not a no-op: the 0.1 rad yaw is recovered within 5 mrad (noise 0.5 mm)
-    yaw = np.arctan2(poses[0][1, 0], poses[0][0, 0])
-    assert abs(yaw - 0.1) < 5e-3
+    assert all(np.array_equal(T, T0) for run in runs for T, T0 in zip(run, runs[0]))
+    # and they are registrations: the better of the two candidates (identity start,
+    # RANSAC start) recovers the turn within 3 degrees (a brick's view, 1 mm noise)
+    errors = [np.degrees(np.arccos(np.clip((np.trace(T[:3, :3].T @ R) - 1) / 2, -1, 1))) for T in runs[0]]
+    assert min(errors) < 3.0

@@ -3,12 +3,14 @@
 open3d's RANSAC draws from open3d's own process-wide generator; it is seeded from the
 caller's ``rng`` right before every call, which is the only handle open3d offers.
 
-ICP and its evaluation run on one open3d thread (:func:`_one_thread`): their sums over
-correspondences are TBB parallel reductions whose order changes from call to call, so
-the same inputs gave poses differing by ~1e-14, and a near-tie further on could turn
-that into another result (Table I's held mug, trial 3: one of four identical runs chose
-a different start). On one thread a seed gives one result; Table I's alignments took
-2 % longer (A/B in one process, 4 rows x 6 runs).
+RANSAC, ICP and ICP's evaluation run on one open3d thread (:func:`_one_thread`). On
+several, RANSAC's threads draw from the seeded generator in an order that changes from
+call to call (the same inputs and seed: poses 1 mm apart, Table I's free foam brick),
+and ICP's sums over correspondences are TBB parallel reductions whose order changes too
+(poses ~1e-14 apart, which a near-tie further on can turn into another result: Table I's
+held mug, trial 3, chose another start in one of four identical runs). On one thread a
+seed gives one result; RANSAC took no longer, ICP 2 % of the alignment more (A/B in
+one process, 4 Table I rows x 6 runs each).
 """
 
 from __future__ import annotations
@@ -118,11 +120,13 @@ def register(p_source: np.ndarray, p_target: np.ndarray, config: AlignConfig, rn
     if use_ransac and len(source.points) >= 10 and len(target.points) >= 10:
         o3d.utility.random.seed(int(rng.integers(0, 2**31 - 1)))
         distance = 1.5 * voxel
-        ransac = reg.registration_ransac_based_on_feature_matching(
-            source, target, _fpfh(source, voxel), _fpfh(target, voxel), True, distance,
-            reg.TransformationEstimationPointToPoint(False), 3,
-            [reg.CorrespondenceCheckerBasedOnEdgeLength(0.9), reg.CorrespondenceCheckerBasedOnDistance(distance)],
-            reg.RANSACConvergenceCriteria(config.ransac_iterations, config.ransac_confidence))
+        features = _fpfh(source, voxel), _fpfh(target, voxel)
+        with _one_thread():  # threads draw from the seeded generator in a varying order
+            ransac = reg.registration_ransac_based_on_feature_matching(
+                source, target, *features, True, distance,
+                reg.TransformationEstimationPointToPoint(False), 3,
+                [reg.CorrespondenceCheckerBasedOnEdgeLength(0.9), reg.CorrespondenceCheckerBasedOnDistance(distance)],
+                reg.RANSACConvergenceCriteria(config.ransac_iterations, config.ransac_confidence))
         starts.append(np.asarray(ransac.transformation).copy())
     return [_icp(source, target, init, threshold, config) for init in starts]
 
