@@ -122,6 +122,57 @@ def test_two_stage_recovers_pose_and_scale(meshes, name, X_WO, scale):
     assert result.hypotheses_tried == 240 and result.X_GO is None
 
 
+def test_polish_converges_only_the_selected_pose(meshes):
+    """The selected pose's polish (``polish_rounds`` 1 more ICP round at half the voxel):
+    off, the result is the best-scored hypothesis itself; on, the hypotheses are the same
+    (a seed gives one result, and only the winner is polished) and the pose is closer to
+    the truth. Measured on these three views: rotation error 0.37 / 0.37 / 0.69 deg ->
+    0.27 / 0.27 / 0.40 (2 rounds: 0.24 / 0.29 / 0.38), position within 0.1 mm of the
+    unpolished one; the bound (no case worse by more than 0.05 deg, the mean down by a
+    quarter) leaves room for another platform's float rounding, while a round at an
+    unchanged voxel would not meet it (0.22 / 0.42 / 0.80)."""
+    errors = {0: [], 2: []}
+    for name, X_WO, scale in _cases():
+        obs = observe(meshes[name], X_WO, scale, np.random.default_rng(1))
+        plain = align_two_stage(meshes[name], obs, AlignConfig(polish_rounds=0), rng=np.random.default_rng(2))
+        polished = align_two_stage(meshes[name], obs, AlignConfig(), rng=np.random.default_rng(2))
+        best = max(plain.hypotheses, key=lambda r: r[2])
+        assert np.array_equal(plain.X_WO, best[0]) and plain.scale == best[1]
+        assert all(np.array_equal(a[0], b[0]) and a[2] == b[2] for a, b in zip(plain.hypotheses, polished.hypotheses))
+        for rounds, result in ((0, plain), (2, polished)):
+            errors[rounds].append(np.degrees(pose_errors(result.X_WO, X_WO)[1]))
+        assert pose_errors(polished.X_WO, X_WO)[0] < POSITION_TOL
+    assert all(b < a + 0.05 for a, b in zip(errors[0], errors[2])), errors
+    assert np.mean(errors[2]) < 0.75 * np.mean(errors[0]), errors
+
+
+def test_polish_is_undone_when_it_lowers_the_selection_score(meshes):
+    """``pipeline._polish`` from a pose 2 degrees and 4.5 mm off: kept when its selection
+    score is at least the selected pose's (measured: score 0.70 -> 0.93, 2 -> 0.28 degrees,
+    0.8 mm; the bound asks for half the angle), the selected pose returned unchanged when
+    the score it must beat is higher (a slide along a near-symmetry lowers it)."""
+    from drake_twin.twin.align.coarse import make_crop
+    from drake_twin.twin.align.pipeline import _polish, _selection_score
+    from drake_twin.twin.align.refine import auto_voxel
+
+    name, X_WO, scale = _cases()[0]
+    mesh = meshes[name]
+    obs = observe(mesh, X_WO, scale, np.random.default_rng(1)).validated()
+    config = AlignConfig()
+    crop = make_crop(obs, obs.p_WP, config.refine_render_size, config.crop_margin, None)
+    renderer = MeshRenderer(mesh)
+    radius = float(np.linalg.norm(np.ptp(mesh.bounds, axis=0)) / 2)
+    start = make_transform(rotation_from_axis_angle([0.3, 0.8, 0.5], np.radians(2.0)), [0.002, 0.0, 0.0]) @ X_WO
+    score = _selection_score(renderer, crop, start, scale, radius, config)
+    args = (renderer, crop, obs.p_WP, start, scale)
+    rest = (radius, auto_voxel(obs.p_WP, config), config, np.random.default_rng(0), None, None, None)
+    X, s = _polish(*args, score, *rest)
+    assert _selection_score(renderer, crop, X, s, radius, config) >= score
+    assert pose_errors(X, X_WO)[1] < 0.5 * pose_errors(start, X_WO)[1]
+    X, s = _polish(*args, score + 10.0, *rest)
+    assert X is start and s == scale
+
+
 def test_direct_baseline_on_the_same_input(meshes):
     """Reported, not required to fail: the baseline's RANSAC + ICP result is self-consistent
     (inlier RMSE below the 2-voxel ICP threshold) and its scale is the bbox estimate,
@@ -214,6 +265,8 @@ def test_bad_inputs_raise_clear_errors(meshes):
         load_config(AlignConfig, "num_rotation: 10")
     with pytest.raises(ConfigError, match="Valid choices: 'dinov2', 'offline'"):
         load_config(AlignConfig, "features: clip")
+    with pytest.raises(ConfigError, match=r"polish_voxel in \(0, 1\] of the registration voxel, got 2, 1.5"):
+        load_config(AlignConfig, "{polish_rounds: 2, polish_voxel: 1.5}")
 
 
 def test_dinov2_configured_without_torch_or_weights_fails_clearly(meshes, tmp_path):

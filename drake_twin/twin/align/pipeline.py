@@ -6,7 +6,8 @@
   from the best coarse hypotheses and the best one's box turns; the pose is the refined
   start with the best visibility-aware re-rendered score (+ colour, textured meshes:
   :mod:`~drake_twin.twin.align.select`); for a held object (``grasp``) minus the weighted
-  pad-contact residual (:mod:`~drake_twin.twin.align.contact`).
+  pad-contact residual (:mod:`~drake_twin.twin.align.contact`); that pose polished by
+  ``polish_rounds`` more ICP rounds at a finer voxel unless that lowers its score.
 * :func:`align_direct` — the baseline: FPFH + RANSAC + ICP of the whole mesh, sampled
   at the bounding-box scale, straight onto the observed cloud.
 """
@@ -181,6 +182,29 @@ def _axis_spins(renderer: MeshRenderer, crop, crop_hi, p_WP: np.ndarray, refined
     return found
 
 
+def _polish(renderer: MeshRenderer, crop_hi, p_WP: np.ndarray, X_WO: np.ndarray, scale: float, score: float,
+            radius_O: float, voxel: float, config: AlignConfig, rng: np.random.Generator, sampler,
+            points_O: np.ndarray | None, grasp: GraspContact | None) -> tuple[np.ndarray, float]:
+    """The selected pose after ``polish_rounds`` more bbox-scale + ICP rounds at
+    ``polish_voxel`` x the registration voxel, if its selection score (``score`` is the
+    selected pose's) does not drop; else the selected pose. The winner may come from one
+    ICP round (a spin's turn) and not have converged (held banana, wooden box: MSSD 0.13 ->
+    0.04-0.07 of the diameter); but along a near-symmetry the finer ICP can slide: a held
+    mug whose handle barely shows turned about its body axis, 0.04 -> 0.33, and only the
+    texture's agreement, part of the selection score, tells."""
+    polish = dataclasses.replace(config, refine_rounds=config.polish_rounds)
+    try:
+        X, s, _ = _refine(renderer, crop_hi, p_WP, X_WO, scale, radius_O, config.polish_voxel * voxel, polish, rng,
+                          ransac=False)
+    except AlignmentError as exc:  # renders (almost) nothing at a finer voxel: keep the selected pose
+        _LOG.info("polish skipped: %s", exc)
+        return X_WO, scale
+    polished = _selection_score(renderer, crop_hi, X, s, radius_O, config, sampler)
+    polished -= float(_contact_penalty([(X, s, polished)], points_O, grasp, config)[0])
+    _LOG.info("polish: selection score %.3f -> %.3f (%s)", score, polished, "kept" if polished >= score else "undone")
+    return (X, s) if polished >= score else (X_WO, scale)
+
+
 def align_two_stage(mesh: trimesh.Trimesh, observation: Observation, config: AlignConfig | None = None, *,
                     rng: np.random.Generator, exclude_fn=None, X_WG: np.ndarray | None = None,
                     renderer: MeshRenderer | None = None, features=None,
@@ -284,8 +308,11 @@ def align_two_stage(mesh: trimesh.Trimesh, observation: Observation, config: Ali
         refined += _axis_spins(renderer, crop, crop_hi, p_WP, refined, axes, radius_O, voxel, config, rng, sampler)
     penalty = _contact_penalty(refined, contact_points, grasp, config)
     refined = [(X, s, score - p) for (X, s, score), p in zip(refined, penalty)]
-    X_WO, scale, _ = max(refined, key=lambda r: r[2])
+    X_WO, scale, score = max(refined, key=lambda r: r[2])
     _LOG.info("refine: %d hypotheses, re-rendered scores %s", len(refined), [round(r[2], 3) for r in refined])
+    if config.polish_rounds > 0:
+        X_WO, scale = _polish(renderer, crop_hi, p_WP, X_WO, scale, score, radius_O, voxel, config, rng, sampler,
+                              contact_points, grasp)
     p_model, _ = _model_partial(renderer, crop_hi, X_WO, scale, radius_O)
     threshold = config.icp_threshold if config.icp_threshold is not None else 2.0 * voxel
     rmse, fitness = evaluate(p_model, p_WP, threshold, voxel)

@@ -108,6 +108,12 @@ class AlignConfig:
     axis_spin_top_k: int = 2
     axis_spin_tolerance: float = 2.0           # measured: mug, cup, soup can body axes 1.06-1.20; every other box axis of Table I's objects >= 3.58
     axis_spin_keep: int = 3                    # best turns of each spin (local maxima of the score) ICP-refined
+    # the selected pose's last refinement (pipeline._polish): polish_rounds more bbox-scale + ICP
+    # rounds from it at polish_voxel x the registration voxel, kept unless the selection score drops
+    # (held banana MSSD 0.134 -> 0.083 of the diameter, wooden box 0.129 -> 0.072; 2 rounds: 0.039 /
+    # 0.070 at ~3x the cost, +0.3 s on a textured mug)
+    polish_rounds: int = 1                     # 0 = off
+    polish_voxel: float = 0.5
 
     def __post_init__(self):
         if self.num_rotations < 1:
@@ -160,6 +166,9 @@ class AlignConfig:
                              f"{self.local_corrections}")
         if self.refine_rounds < 1 or self.ransac_iterations < 1 or self.icp_iterations < 1:
             raise ValueError("refine_rounds, ransac_iterations and icp_iterations must be >= 1")
+        if self.polish_rounds < 0 or not 0 < self.polish_voxel <= 1:
+            raise ValueError(f"polish_rounds must be >= 0 (0 = off) and polish_voxel in (0, 1] of the registration "
+                             f"voxel, got {self.polish_rounds}, {self.polish_voxel}")
 
 
 @dataclass
