@@ -219,7 +219,9 @@ class TextureSampler:
 
     def __call__(self, p_O: np.ndarray) -> np.ndarray:
         """Texture RGB ``(N, 3)`` float (0-255) at points ``p_O (N, 3)`` of the unit mesh's frame."""
-        _, nearest = self._tree.query(np.asarray(p_O, dtype=float).reshape(-1, 3))
+        # on every core: the queries are independent, the result the same (textured Table I
+        # alignments 5 % faster on the idle 2-core machine, the mug's 8 %; A/B in one process)
+        _, nearest = self._tree.query(np.asarray(p_O, dtype=float).reshape(-1, 3), workers=-1)
         return self._rgb[nearest]
 
 
