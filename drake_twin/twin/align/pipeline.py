@@ -187,11 +187,12 @@ def _polish(renderer: MeshRenderer, crop_hi, p_WP: np.ndarray, X_WO: np.ndarray,
             points_O: np.ndarray | None, grasp: GraspContact | None) -> tuple[np.ndarray, float]:
     """The selected pose after ``polish_rounds`` more bbox-scale + ICP rounds at
     ``polish_voxel`` x the registration voxel, if its selection score (``score`` is the
-    selected pose's) does not drop; else the selected pose. The winner may come from one
-    ICP round (a spin's turn) and not have converged (held banana, wooden box: MSSD 0.13 ->
-    0.04-0.07 of the diameter); but along a near-symmetry the finer ICP can slide: a held
-    mug whose handle barely shows turned about its body axis, 0.04 -> 0.33, and only the
-    texture's agreement, part of the selection score, tells."""
+    selected pose's) does not drop; else the selected pose. The winner's rounds at the
+    registration voxel may stop short of the optimum (Table I's held banana 11 and wooden
+    box 19: MSSD 0.134 / 0.129 of the diameter -> 0.083 / 0.072 after one round at half the
+    voxel); but along a near-symmetry the finer ICP can slide: a held mug whose handle
+    barely shows turned about its body axis (0.040 -> 0.132, its score 1.575 -> 1.066), and
+    only the texture's agreement, part of the selection score, tells."""
     polish = dataclasses.replace(config, refine_rounds=config.polish_rounds)
     try:
         X, s, _ = _refine(renderer, crop_hi, p_WP, X_WO, scale, radius_O, config.polish_voxel * voxel, polish, rng,
