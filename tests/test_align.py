@@ -131,7 +131,7 @@ def test_polish_converges_only_the_selected_pose(meshes):
     unpolished one; the bound (no case worse by more than 0.05 deg, the mean down by a
     quarter) leaves room for another platform's float rounding, while a round at an
     unchanged voxel would not meet it (0.22 / 0.42 / 0.80)."""
-    errors = {0: [], 2: []}
+    errors = {0: [], 1: []}
     for name, X_WO, scale in _cases():
         obs = observe(meshes[name], X_WO, scale, np.random.default_rng(1))
         plain = align_two_stage(meshes[name], obs, AlignConfig(polish_rounds=0), rng=np.random.default_rng(2))
@@ -139,11 +139,11 @@ def test_polish_converges_only_the_selected_pose(meshes):
         best = max(plain.hypotheses, key=lambda r: r[2])
         assert np.array_equal(plain.X_WO, best[0]) and plain.scale == best[1]
         assert all(np.array_equal(a[0], b[0]) and a[2] == b[2] for a, b in zip(plain.hypotheses, polished.hypotheses))
-        for rounds, result in ((0, plain), (2, polished)):
+        for rounds, result in ((0, plain), (1, polished)):
             errors[rounds].append(np.degrees(pose_errors(result.X_WO, X_WO)[1]))
         assert pose_errors(polished.X_WO, X_WO)[0] < POSITION_TOL
-    assert all(b < a + 0.05 for a, b in zip(errors[0], errors[2])), errors
-    assert np.mean(errors[2]) < 0.75 * np.mean(errors[0]), errors
+    assert all(b < a + 0.05 for a, b in zip(errors[0], errors[1])), errors
+    assert np.mean(errors[1]) < 0.75 * np.mean(errors[0]), errors
 
 
 def test_polish_is_undone_when_it_lowers_the_selection_score(meshes):
