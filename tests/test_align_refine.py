@@ -117,6 +117,39 @@ def test_dropout_band_width_is_checked():
         AlignConfig(occluder_dropout_px=-1.0)
 
 
+def _brick_views(seed: int = 5):
+    """A brick's partial view (source, 12.5k points) and a turned, noisy one of it (target, 2k)."""
+    mesh = trimesh.creation.box((0.05, 0.052, 0.075))
+    rng = np.random.default_rng(seed)
+    p, faces = trimesh.sample.sample_surface(mesh, 25000, seed=seed)
+    view = rng.normal(size=3)
+    view /= np.linalg.norm(view)
+    source = p[mesh.face_normals[faces] @ view > 0.1]
+    q, faces = trimesh.sample.sample_surface(mesh, 4000, seed=100 + seed)
+    target = q[mesh.face_normals[faces] @ view > 0.1]
+    R = rotation_from_rpy(rng.normal(0.0, 0.3, 3))
+    target = target @ R.T + rng.normal(0.0, 0.01, 3) + rng.normal(0.0, 1e-3, target.shape)
+    return source, target, R
+
+
+def test_prepared_target_registers_as_the_plain_cloud():
+    """A TargetCloud reused across registrations (the pipeline's ~25 per alignment) gives
+    the plain array's registrations bit for bit, RANSAC and ICP alike, and downsamples and
+    describes the target once per voxel."""
+    from drake_twin.twin.align.refine import TargetCloud, evaluate, register
+
+    source, target, _ = _brick_views()
+    prepared = TargetCloud(target)
+    for voxel, ransac in ((0.003, True), (0.003, False), (0.0015, False)):
+        plain = register(source, target, AlignConfig(), np.random.default_rng(0), voxel=voxel, use_ransac=ransac)
+        reused = register(source, prepared, AlignConfig(), np.random.default_rng(0), voxel=voxel, use_ransac=ransac)
+        assert all(np.array_equal(a.T_W, b.T_W) and a.rmse == b.rmse for a, b in zip(plain, reused))
+    assert prepared.cloud(0.003) is prepared.cloud(0.003) and prepared.features(0.003) is prepared.features(0.003)
+    assert sorted(prepared._clouds) == [0.0015, 0.003]
+    assert evaluate(source, prepared, 0.006, 0.003) == evaluate(source, target, 0.006, 0.003)
+    assert TargetCloud.of(prepared) is prepared
+
+
 def test_registration_gives_one_result_per_seed():
     """The same clouds and seed registered again give the same poses bit for bit (RANSAC
     and ICP on one open3d thread). A brick's partial view, 12.5k model points onto 2k
@@ -128,16 +161,7 @@ def test_registration_gives_one_result_per_seed():
 
     from drake_twin.twin.align.refine import register
 
-    mesh = trimesh.creation.box((0.05, 0.052, 0.075))
-    rng = np.random.default_rng(5)
-    p, faces = trimesh.sample.sample_surface(mesh, 25000, seed=5)
-    view = rng.normal(size=3)
-    view /= np.linalg.norm(view)
-    source = p[mesh.face_normals[faces] @ view > 0.1]
-    q, faces = trimesh.sample.sample_surface(mesh, 4000, seed=105)
-    target = q[mesh.face_normals[faces] @ view > 0.1]
-    R = rotation_from_rpy(rng.normal(0.0, 0.3, 3))
-    target = target @ R.T + rng.normal(0.0, 0.01, 3) + rng.normal(0.0, 1e-3, target.shape)
+    source, target, R = _brick_views()
     before = o3d.utility.get_max_threads()
     runs = [[r.T_W for r in register(source, target, AlignConfig(), np.random.default_rng(0), voxel=0.003)]
             for _ in range(6)]

@@ -26,7 +26,7 @@ from drake_twin.twin.align.contact import GraspContact, contact_residuals
 from drake_twin.twin.align.coarse import (CropView, coarse_search, crop_points, make_crop, occluded_pixels,
                                          score_depth)
 from drake_twin.twin.align.prefilter import surface_samples
-from drake_twin.twin.align.refine import auto_voxel, bbox_scale_ratio, evaluate, register, sorted_extents
+from drake_twin.twin.align.refine import TargetCloud, auto_voxel, bbox_scale_ratio, evaluate, register, sorted_extents
 from drake_twin.twin.align.rotations import elongation, principal_axis_rotations, super_fibonacci_rotations
 from drake_twin.twin.align.spin import spin_search, symmetry_axes
 from drake_twin.twin.align.select import (TextureSampler, box_turn_seeds, color_agreement, texture_agreement,
@@ -117,11 +117,14 @@ def _contact_penalty(refined: list, points_O: np.ndarray | None, grasp: GraspCon
     return config.contact_weight * np.maximum(residual - config.contact_slack, 0.0) / grasp.width
 
 
-def _refine(renderer: MeshRenderer, crop_hi, p_WP: np.ndarray, X_WO: np.ndarray, scale: float, radius_O: float,
+def _refine(renderer: MeshRenderer, crop_hi, p_WP, X_WO: np.ndarray, scale: float, radius_O: float,
             voxel: float, config: AlignConfig, rng: np.random.Generator, *,
             ransac: bool = True) -> tuple[np.ndarray, float, float]:
     """Bbox scale + RANSAC/ICP rounds from one coarse hypothesis (``ransac=False``: ICP
-    only); returns ``(X_WO, scale, score)`` with the re-rendered depth score of the result."""
+    only) onto the observed cloud ``p_WP`` (an array or a :class:`TargetCloud` shared by
+    the calls); returns ``(X_WO, scale, score)`` with the re-rendered depth score of the result."""
+    target = TargetCloud.of(p_WP)
+    p_WP = target.points
     X_WO = X_WO.copy()
     best_score = -np.inf
     for round_ in range(config.refine_rounds):
@@ -133,7 +136,7 @@ def _refine(renderer: MeshRenderer, crop_hi, p_WP: np.ndarray, X_WO: np.ndarray,
         X_WO[:3, 3] = m + k * (X_WO[:3, 3] - m)
         scale *= k
         p_model, _ = _model_partial(renderer, crop_hi, X_WO, scale, radius_O, config)
-        candidates = register(p_model, p_WP, config, rng, voxel=voxel, use_ransac=ransac and round_ == 0)
+        candidates = register(p_model, target, config, rng, voxel=voxel, use_ransac=ransac and round_ == 0)
         best_score, X_best = -np.inf, X_WO
         for candidate in candidates:
             X_candidate = candidate.T_W @ X_WO
@@ -149,7 +152,7 @@ def _refine(renderer: MeshRenderer, crop_hi, p_WP: np.ndarray, X_WO: np.ndarray,
     return X_WO, float(scale), float(best_score)
 
 
-def _axis_spins(renderer: MeshRenderer, crop, crop_hi, p_WP: np.ndarray, refined: list, axes: list,
+def _axis_spins(renderer: MeshRenderer, crop, crop_hi, target: TargetCloud, refined: list, axes: list,
                 radius_O: float, voxel: float, config: AlignConfig, rng: np.random.Generator, sampler) -> list:
     """Refined poses ``(X_WO, scale, score)`` found by turning the ``axis_spin_top_k`` best
     of ``refined`` about the mesh's near-symmetry ``axes`` (:mod:`~drake_twin.twin.align.spin`):
@@ -175,14 +178,14 @@ def _axis_spins(renderer: MeshRenderer, crop, crop_hi, p_WP: np.ndarray, refined
                                 X_WO, scale, axis, config.axis_spin_steps, config.axis_spin_keep)
             for X, _ in turns:
                 try:
-                    X, s, _ = _refine(renderer, crop_hi, p_WP, X, scale, radius_O, voxel, one_round, rng, ransac=False)
+                    X, s, _ = _refine(renderer, crop_hi, target, X, scale, radius_O, voxel, one_round, rng, ransac=False)
                 except AlignmentError:
                     continue
                 found.append((X, s, _selection_score(renderer, crop_hi, X, s, radius_O, config, sampler)))
     return found
 
 
-def _polish(renderer: MeshRenderer, crop_hi, p_WP: np.ndarray, X_WO: np.ndarray, scale: float, score: float,
+def _polish(renderer: MeshRenderer, crop_hi, target: TargetCloud, X_WO: np.ndarray, scale: float, score: float,
             radius_O: float, voxel: float, config: AlignConfig, rng: np.random.Generator, sampler,
             points_O: np.ndarray | None, grasp: GraspContact | None) -> tuple[np.ndarray, float]:
     """The selected pose after ``polish_rounds`` more bbox-scale + ICP rounds at
@@ -195,7 +198,7 @@ def _polish(renderer: MeshRenderer, crop_hi, p_WP: np.ndarray, X_WO: np.ndarray,
     only the texture's agreement, part of the selection score, tells."""
     polish = dataclasses.replace(config, refine_rounds=config.polish_rounds)
     try:
-        X, s, _ = _refine(renderer, crop_hi, p_WP, X_WO, scale, radius_O, config.polish_voxel * voxel, polish, rng,
+        X, s, _ = _refine(renderer, crop_hi, target, X_WO, scale, radius_O, config.polish_voxel * voxel, polish, rng,
                           ransac=False)
     except AlignmentError as exc:  # renders (almost) nothing at a finer voxel: keep the selected pose
         _LOG.info("polish skipped: %s", exc)
@@ -265,6 +268,7 @@ def align_two_stage(mesh: trimesh.Trimesh, observation: Observation, config: Ali
     crop_hi = make_crop(obs, p_WP, config.refine_render_size, config.crop_margin, exclude_fn,
                         dropout_px=config.occluder_dropout_px)
     voxel = auto_voxel(p_WP, config)
+    target = TargetCloud(p_WP)  # the observed cloud downsampled once per voxel for every registration below
     # Refine the best few distinct hypotheses fully, and the best one turned about its
     # box axes, and keep the one whose re-rendered view agrees best with the observation
     # (select.py): a coarse score cannot always tell an object from its turned copy (a
@@ -287,7 +291,7 @@ def align_two_stage(mesh: trimesh.Trimesh, observation: Observation, config: Ali
     refined, failures = [], []
     for X, s, ransac in starts:
         try:
-            X, s, _ = _refine(renderer, crop_hi, p_WP, X, s, radius_O, voxel, first_round, rng, ransac=ransac)
+            X, s, _ = _refine(renderer, crop_hi, target, X, s, radius_O, voxel, first_round, rng, ransac=ransac)
         except AlignmentError as exc:  # this hypothesis renders (almost) nothing; others may
             failures.append(str(exc))
             continue
@@ -298,7 +302,7 @@ def align_two_stage(mesh: trimesh.Trimesh, observation: Observation, config: Ali
         kept = sorted(range(len(refined)), key=lambda i: penalty[i] - refined[i][2])[: config.refine_keep]
         for i in kept:
             try:
-                X, s, _ = _refine(renderer, crop_hi, p_WP, *refined[i][:2], radius_O, voxel, more_rounds, rng,
+                X, s, _ = _refine(renderer, crop_hi, target, *refined[i][:2], radius_O, voxel, more_rounds, rng,
                                   ransac=False)
             except AlignmentError:
                 continue  # keep the first-round pose of this start
@@ -306,17 +310,17 @@ def align_two_stage(mesh: trimesh.Trimesh, observation: Observation, config: Ali
     if not refined:
         raise AlignmentError(failures[0])
     if axes:
-        refined += _axis_spins(renderer, crop, crop_hi, p_WP, refined, axes, radius_O, voxel, config, rng, sampler)
+        refined += _axis_spins(renderer, crop, crop_hi, target, refined, axes, radius_O, voxel, config, rng, sampler)
     penalty = _contact_penalty(refined, contact_points, grasp, config)
     refined = [(X, s, score - p) for (X, s, score), p in zip(refined, penalty)]
     X_WO, scale, score = max(refined, key=lambda r: r[2])
     _LOG.info("refine: %d hypotheses, re-rendered scores %s", len(refined), [round(r[2], 3) for r in refined])
     if config.polish_rounds > 0:
-        X_WO, scale = _polish(renderer, crop_hi, p_WP, X_WO, scale, score, radius_O, voxel, config, rng, sampler,
+        X_WO, scale = _polish(renderer, crop_hi, target, X_WO, scale, score, radius_O, voxel, config, rng, sampler,
                               contact_points, grasp)
     p_model, _ = _model_partial(renderer, crop_hi, X_WO, scale, radius_O)
     threshold = config.icp_threshold if config.icp_threshold is not None else 2.0 * voxel
-    rmse, fitness = evaluate(p_model, p_WP, threshold, voxel)
+    rmse, fitness = evaluate(p_model, target, threshold, voxel)
     timings["refine"] = time.perf_counter() - t
     timings["total"] = time.perf_counter() - start
     X_GO = invert(np.asarray(X_WG, dtype=float)) @ X_WO if X_WG is not None else None

@@ -22,7 +22,7 @@ import numpy as np
 
 from drake_twin.twin.align.types import AlignConfig
 
-__all__ = ["Registration", "register", "bbox_scale_ratio", "sorted_extents", "auto_voxel"]
+__all__ = ["Registration", "TargetCloud", "register", "evaluate", "bbox_scale_ratio", "sorted_extents", "auto_voxel"]
 
 
 def _principal_extents(p: np.ndarray, axes: np.ndarray) -> np.ndarray:
@@ -106,21 +106,50 @@ def _icp(source, target, init: np.ndarray, threshold: float, config: AlignConfig
     return Registration(np.asarray(result.transformation).copy(), float(result.inlier_rmse), float(result.fitness))
 
 
-def register(p_source: np.ndarray, p_target: np.ndarray, config: AlignConfig, rng: np.random.Generator, *,
+class TargetCloud:
+    """A registration target prepared once per voxel: downsampled with normals and, when
+    RANSAC asks, FPFH features. An alignment registers ~25 model-side clouds onto one
+    observed cloud; preparing it each time was a third of the registrations' normals
+    (the same points give the same cloud, so the results do not change)."""
+
+    def __init__(self, points: np.ndarray):
+        self.points = np.asarray(points, dtype=float)
+        self._clouds: dict[float, object] = {}
+        self._features: dict[float, object] = {}
+
+    @classmethod
+    def of(cls, p_target) -> "TargetCloud":
+        """``p_target`` itself when prepared already, else a new one of its points."""
+        return p_target if isinstance(p_target, cls) else cls(p_target)
+
+    def cloud(self, voxel: float):
+        if voxel not in self._clouds:
+            self._clouds[voxel] = _cloud(self.points, voxel)
+        return self._clouds[voxel]
+
+    def features(self, voxel: float):
+        if voxel not in self._features:
+            self._features[voxel] = _fpfh(self.cloud(voxel), voxel)
+        return self._features[voxel]
+
+
+def register(p_source: np.ndarray, p_target, config: AlignConfig, rng: np.random.Generator, *,
              voxel: float, use_ransac: bool = True, include_identity: bool = True) -> list[Registration]:
-    """Candidates moving ``p_source`` onto ``p_target`` (world frame): point-to-plane ICP
-    started from the FPFH + RANSAC estimate and, with ``include_identity``, from the
-    current pose. The caller picks among them."""
+    """Candidates moving ``p_source`` onto ``p_target`` (world frame; an ``(N, 3)`` array
+    or a :class:`TargetCloud` reused across calls): point-to-plane ICP started from the
+    FPFH + RANSAC estimate and, with ``include_identity``, from the current pose. The
+    caller picks among them."""
     import open3d as o3d
 
     reg = o3d.pipelines.registration
-    source, target = _cloud(p_source, voxel), _cloud(p_target, voxel)
+    prepared = TargetCloud.of(p_target)
+    source, target = _cloud(p_source, voxel), prepared.cloud(voxel)
     threshold = config.icp_threshold if config.icp_threshold is not None else 2.0 * voxel
     starts = [np.eye(4)] if include_identity else []
     if use_ransac and len(source.points) >= 10 and len(target.points) >= 10:
         o3d.utility.random.seed(int(rng.integers(0, 2**31 - 1)))
         distance = 1.5 * voxel
-        features = _fpfh(source, voxel), _fpfh(target, voxel)
+        features = _fpfh(source, voxel), prepared.features(voxel)
         with _one_thread():  # threads draw from the seeded generator in a varying order
             ransac = reg.registration_ransac_based_on_feature_matching(
                 source, target, *features, True, distance,
@@ -131,11 +160,11 @@ def register(p_source: np.ndarray, p_target: np.ndarray, config: AlignConfig, rn
     return [_icp(source, target, init, threshold, config) for init in starts]
 
 
-def evaluate(p_source: np.ndarray, p_target: np.ndarray, threshold: float, voxel: float) -> tuple[float, float]:
-    """``(rmse, fitness)`` of ``p_source`` against ``p_target`` as they lie."""
+def evaluate(p_source: np.ndarray, p_target, threshold: float, voxel: float) -> tuple[float, float]:
+    """``(rmse, fitness)`` of ``p_source`` against ``p_target`` (array or :class:`TargetCloud`) as they lie."""
     import open3d as o3d
 
-    source, target = _cloud(p_source, voxel), _cloud(p_target, voxel)
+    source, target = _cloud(p_source, voxel), TargetCloud.of(p_target).cloud(voxel)
     with _one_thread():
         result = o3d.pipelines.registration.evaluate_registration(source, target, threshold, np.eye(4))
     return float(result.inlier_rmse), float(result.fitness)
