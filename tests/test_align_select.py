@@ -92,6 +92,16 @@ def test_texture_sampler_returns_the_texture_colour(scene):
     assert len(sampler) == int(np.sum((k + 1) * (k + 2) // 2))
 
 
+def test_texture_sampler_is_the_same_on_one_core_and_on_all(scene, monkeypatch):
+    """Small queries run on one thread, large ones on every core; the nearest lattice
+    point, so the colour, is the same either way (0 tolerance)."""
+    sampler = scene[-1]
+    p_O = np.random.default_rng(0).uniform(-0.6, 0.6, (3000, 3)) * BOX
+    one_core = sampler(p_O)  # 3000 < PARALLEL_QUERIES: one thread
+    monkeypatch.setattr(TextureSampler, "PARALLEL_QUERIES", 1)
+    np.testing.assert_array_equal(sampler(p_O), one_core)
+
+
 def test_texture_sampler_rejects_untextured_meshes_and_bad_spacing(scene):
     mesh = scene[0]
     with pytest.raises(AlignmentError, match="no texture"):

@@ -214,14 +214,18 @@ class TextureSampler:
         self._tree = cKDTree(np.concatenate(points))
         self._rgb = trimesh.visual.color.uv_to_color(np.concatenate(uvs), image)[:, :3].astype(np.float32)
 
+    PARALLEL_QUERIES = 8192  # queries from which the KD-tree search runs on every core
+
     def __len__(self) -> int:
         return len(self._rgb)
 
     def __call__(self, p_O: np.ndarray) -> np.ndarray:
         """Texture RGB ``(N, 3)`` float (0-255) at points ``p_O (N, 3)`` of the unit mesh's frame."""
-        # on every core: the queries are independent, the result the same (textured Table I
-        # alignments 5 % faster on the idle 2-core machine, the mug's 8 %; A/B in one process)
-        _, nearest = self._tree.query(np.asarray(p_O, dtype=float).reshape(-1, 3), workers=-1)
+        # on every core for a full-resolution image only: the queries are independent, the
+        # result the same, but starting the threads costs ~2 ms (the idle 2-core machine:
+        # 14 k points 14.2 ms on one thread, 13.2 on both; a coarse crop's 3.5 k 4.7 vs 7.0)
+        p_O = np.asarray(p_O, dtype=float).reshape(-1, 3)
+        _, nearest = self._tree.query(p_O, workers=-1 if len(p_O) >= self.PARALLEL_QUERIES else 1)
         return self._rgb[nearest]
 
 
