@@ -146,6 +146,31 @@ def test_textured_renderer_depth_is_the_bare_meshs_and_its_colour_the_texture(sc
     assert blue(color) > 0.05 and blue(color_bare) == 0.0, (blue(color), blue(color_bare))
 
 
+def test_repeated_depth_render_is_remembered_not_shared(scene, monkeypatch):
+    """The same inputs give the renderer's remembered image again, bit for bit, as a copy
+    (a caller that writes into it changes no later render); another pose or scale renders
+    anew; at most RECENT_DEPTH images are kept."""
+    mesh, X_WO, obs, crop, *_ = scene
+    renderer = MeshRenderer(mesh)
+    X_OV = invert(invert(crop.X_WV) @ X_WO)
+    calls = []
+    query = renderer._depth_scene.query
+    monkeypatch.setattr(renderer._depth_scene, "query", type("Spy", (), {
+        "RenderDepthImage": lambda _, *a: calls.append(1) or query.RenderDepthImage(*a)})())
+    first = renderer.render_depth(X_OV, crop.intrinsics, scale=SCALE, near=0.05, far=3.0)
+    first[np.isfinite(first)] = 0.0  # the caller's copy
+    again = renderer.render_depth(X_OV, crop.intrinsics, scale=SCALE, near=0.05, far=3.0)
+    assert len(calls) == 1 and np.nanmin(again) > 0.1
+    fresh = MeshRenderer(mesh).render_depth(X_OV, crop.intrinsics, scale=SCALE, near=0.05, far=3.0)
+    seen = np.isfinite(fresh)
+    assert np.array_equal(np.isfinite(again), seen) and np.array_equal(again[seen], fresh[seen])
+    renderer.render_depth(X_OV, crop.intrinsics, scale=1.01 * SCALE, near=0.05, far=3.0)
+    assert len(calls) == 2
+    for k in range(MeshRenderer.RECENT_DEPTH + 2):
+        renderer.render_depth(X_OV, crop.intrinsics, scale=SCALE * (1.0 + 0.001 * k), near=0.05, far=3.0)
+    assert len(renderer._recent_depth) == MeshRenderer.RECENT_DEPTH
+
+
 def test_chroma_agreement_ignores_shading(scene):
     """Chromaticity is the same on a lit and a dim face: the observed colour darkened by 0.3
     to 1.0 per pixel (a smooth ramp) correlates with the albedo as before."""

@@ -24,6 +24,7 @@ of a decimated copy for such images (the coarse stage's hypotheses).
 
 from __future__ import annotations
 
+import collections
 import logging
 import pathlib
 import tempfile
@@ -112,6 +113,12 @@ class MeshRenderer:
         self._depth_scene = _Scene(self._tmp.name, "mesh", mesh, False, self._rgba)
         self._color_scene = None if self.textured else self._depth_scene
         self._cameras: dict = {}
+        self._recent_depth: collections.OrderedDict = collections.OrderedDict()
+
+    # Depth renders remembered, latest used last: an alignment renders 16 % of its ~380
+    # depth images again with the same inputs (a refined pose scored by the refinement,
+    # then re-rendered by the selection; the local search revisiting a rotation).
+    RECENT_DEPTH = 16
 
     @property
     def faces(self) -> int:
@@ -174,12 +181,22 @@ class MeshRenderer:
         """Depth ``(H, W)`` float32 metres of the mesh scaled by ``scale`` seen from camera
         pose ``X_OC`` (camera in the object frame); NaN where the mesh is not seen.
         ``near`` / ``far`` are the clipping distances in metres at that scale."""
+        X_OC = np.asarray(X_OC, dtype=float)
+        key = (X_OC.tobytes(), intrinsics.width, intrinsics.height, intrinsics.fx, intrinsics.fy, intrinsics.cx,
+               intrinsics.cy, float(scale), float(near), float(far))
+        if key in self._recent_depth:  # the same inputs render the same image
+            self._recent_depth.move_to_end(key)
+            return self._recent_depth[key].copy()
         camera = self._camera(intrinsics, near / scale, far / scale, "depth")
         scene = self._depth_scene
         image = scene.query.RenderDepthImage(camera, scene.world_id, self._unit_pose(X_OC, scale))
         depth = np.array(image.data, dtype=np.float32, copy=True).reshape(intrinsics.height, intrinsics.width)
         depth[~np.isfinite(depth) | (depth <= 0)] = np.nan
-        return depth * np.float32(scale)
+        depth *= np.float32(scale)
+        self._recent_depth[key] = depth.copy()
+        if len(self._recent_depth) > self.RECENT_DEPTH:
+            self._recent_depth.popitem(last=False)
+        return depth
 
     def render_color(self, X_OC: np.ndarray, intrinsics: CameraIntrinsics, *, scale: float = 1.0,
                      near: float = 0.01, far: float = 10.0) -> np.ndarray:
