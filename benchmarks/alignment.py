@@ -3,6 +3,7 @@
     .venv/bin/python benchmarks/alignment.py [--quick] [--trials N] [--seed S]
         [--out benchmarks/results/alignment.md] [--bop FOLDER ...] [--failures DIR]
         [--rows 'foam box:free' 'mug:held' ...] [--texture transferred|none] [--no-grasp]
+        [--second-view DEG]
 
 Rendered rows: for every object (the paper's mug, box, foam box, bottle, banana, cup
 and the library's / YCB stand-ins) and two conditions — free on the table, and held
@@ -23,7 +24,10 @@ twin builder does) — each trial:
    over by nearest surface points);
 3. aligns it with :func:`align_two_stage` and :func:`align_direct` (default AlignConfig);
    held rows tell the two-stage method the grasp (``grasp=``: the pads at the tool pose
-   and the measured opening, as the twin builder does; ``--no-grasp``: not).
+   and the measured opening, as the twin builder does; ``--no-grasp``: not) and, with
+   ``--second-view DEG``, show it the object again after the wrist turned DEG degrees
+   (:func:`wrist_turned_view`; ``align_two_stage(more_views=)``): a new condition, the
+   paper's rows are one view.
 
 Real rows (``--bop``): BOP-like frame folders (:mod:`drake_twin.twin.bop`), aligned
 with the frame's own mesh (the true model: no generation error).
@@ -49,7 +53,7 @@ import numpy as np
 import trimesh
 
 from drake_twin.geometry import make_transform, rotation_from_axis_angle, rotation_from_quaternion
-from drake_twin.twin.align import AlignConfig, GraspContact, Observation, align_direct, align_two_stage
+from drake_twin.twin.align import AlignConfig, GraspContact, MovedView, Observation, align_direct, align_two_stage
 from drake_twin.twin.bop import load_bop_frame, model_points, pose_errors, symmetry_transforms
 
 # Symmetry of each object about its bounding-box centre (drake_twin.twin.bop.SYMMETRY_KINDS):
@@ -224,6 +228,33 @@ def held_pose(world, points_O: np.ndarray, rng: np.random.Generator, *, attempts
     raise RuntimeError(f"no reachable grasp of a {np.ptp(points_O, axis=0)} m object in {attempts} attempts")
 
 
+def wrist_turned_view(world, X_WO: np.ndarray, grasp: GraspContact, degrees: float,
+                      rng: np.random.Generator) -> tuple[MovedView, np.ndarray]:
+    """The held object seen again by the same camera after the arm's last joint (the
+    wrist, about the tool's approach axis) turned by ``degrees`` (the other way when that
+    leaves the joint's range): ``(MovedView, X_WO after)``; the motion is the tool's,
+    ``X_WT' X_WT^-1``, and the robot's points are removed at the new tool pose, as the
+    twin builder would after turning the wrist to look again."""
+    from drake_twin.geometry import invert
+    from drake_twin.twin.builder import TwinConfig, gripper_exclude_fn
+    from drake_twin.world import render_camera
+    from drake_twin.world.kinematics import arm_joint_names, arm_positions, set_arm_positions, tool_pose
+
+    X_WT = tool_pose(world)
+    q, last = arm_positions(world), arm_joint_names(world)[-1]
+    joint = world.plant.GetJointByName(last)
+    turned = q[last] + np.radians(degrees)
+    if not joint.position_lower_limits()[0] <= turned <= joint.position_upper_limits()[0]:
+        turned = q[last] - np.radians(degrees)
+    set_arm_positions(world, {last: turned})
+    X_WT2 = tool_pose(world)
+    X_moved = X_WT2 @ invert(X_WT)
+    world.set_object_poses({"target": X_moved @ X_WO})
+    rendered = render_camera(world, "base", rng=rng)
+    exclude = gripper_exclude_fn(X_WT2, grasp.width - 0.002, TwinConfig(), pad=world.robot_config.pad)
+    return MovedView(Observation(rendered.mask("target"), rendered.view), X_moved, exclude), X_moved @ X_WO
+
+
 def _errors(result, X_WO: np.ndarray, c_O, extent, points, sym, elapsed) -> dict:
     e = pose_errors(similarity_of_true_model(result.X_WO, result.scale, c_O, extent), X_WO, points, sym, center_O=c_O)
     return {"ok": e.mssd_ok(MSSD_FRACTION), "mssd": e.mssd / e.diameter, "add": e.add, "adds": e.adds,
@@ -232,15 +263,17 @@ def _errors(result, X_WO: np.ndarray, c_O, extent, points, sym, elapsed) -> dict
 
 
 def align_both(mesh_G, obs, X_WO, c_O, extent, points, sym, *, seed: int, exclude=None,
-               config: AlignConfig | None = None, grasp: GraspContact | None = None) -> dict:
+               config: AlignConfig | None = None, grasp: GraspContact | None = None, more_views=()) -> dict:
     """Both methods on one observation: ``{method: row}`` (a raised error is a failed row).
-    ``grasp`` (held objects) goes to the two-stage method only: the direct baseline has no
-    use for it."""
+    ``grasp`` and ``more_views`` (held objects) go to the two-stage method only: the direct
+    baseline is the paper's, one view and no grasp."""
     out = {}
     config = config or AlignConfig()
     for method, align in METHODS:
         start = time.perf_counter()
         extra = {"grasp": grasp} if method == "two_stage" and grasp is not None else {}
+        if method == "two_stage" and more_views:
+            extra["more_views"] = tuple(more_views)
         try:
             result = align(mesh_G, obs, config, rng=np.random.default_rng(seed), exclude_fn=exclude, **extra)
         except Exception as exc:  # a failure is a failed trial, recorded with its reason
@@ -253,9 +286,14 @@ def align_both(mesh_G, obs, X_WO, c_O, extent, points, sym, *, seed: int, exclud
 
 
 def run_row(library: str, grasped: bool, trials: int, seed: int, failures: list | None = None, *,
-            texture: bool = True, config: AlignConfig | None = None, grasp: bool = True) -> dict:
+            texture: bool = True, config: AlignConfig | None = None, grasp: bool = True,
+            second_view: float | None = None) -> dict:
     """One Table I row. ``grasp``: held rows tell the two-stage method the gripper's pads
-    and opening (``align_two_stage(grasp=)``); False: the pad-contact prior off."""
+    and opening (``align_two_stage(grasp=)``); False: the pad-contact prior off.
+    ``second_view`` (degrees, held rows): the two-stage method also sees the object after
+    the wrist turned that far (:func:`wrist_turned_view`, its noise from its own generator,
+    so the trial's other draws are the one-view row's); a second view that shows fewer
+    than 200 of the object's pixels is left out (counted)."""
     from drake_twin.world import build_world, load_scenario
 
     world = build_world(load_scenario(_scenario(library, grasped)))
@@ -265,7 +303,7 @@ def run_row(library: str, grasped: bool, trials: int, seed: int, failures: list 
     c_O = (V_O.min(0) + V_O.max(0)) / 2
     sym = symmetry_transforms(SYMMETRY[library], c_O)
     dense_O = grasp_samples(true_mesh) if grasped else None
-    results = {"two_stage": [], "direct": [], "skipped": 0, "unreachable": 0}
+    results = {"two_stage": [], "direct": [], "skipped": 0, "unreachable": 0, "one_view": 0}
     for trial in range(trials):
         rng = np.random.default_rng([seed, trial, zlib.crc32(library.encode()), int(grasped)])
         exclude, contact = None, None
@@ -287,8 +325,17 @@ def run_row(library: str, grasped: bool, trials: int, seed: int, failures: list 
         mesh_G, c_G, extent = generated_mesh(true_mesh, rng)
         if texture:
             mesh_G = transfer_texture(mesh_G, true_mesh, c_G, extent, rng)
+        more_views = []
+        if grasped and second_view:
+            moved, _ = wrist_turned_view(world, X_WO, contact, second_view,
+                                         np.random.default_rng([seed, trial, zlib.crc32(library.encode()), 1, 2]))
+            seen = moved.observation.mask & np.isfinite(moved.observation.view.depth)
+            if np.count_nonzero(seen) >= 200:
+                more_views.append(moved)
+            else:
+                results["one_view"] += 1
         rows = align_both(mesh_G, Observation(mask, rendered.view), X_WO, c_G, extent, points, sym, seed=trial,
-                          exclude=exclude, config=config, grasp=contact if grasp else None)
+                          exclude=exclude, config=config, grasp=contact if grasp else None, more_views=more_views)
         for method, row in rows.items():
             results[method].append(row)
         if failures is not None and not rows["two_stage"]["ok"] and "X_est" in rows["two_stage"]:
@@ -334,6 +381,7 @@ def table_line(name, condition, res, paper) -> str:
     a, b = summary(res["two_stage"]), summary(res["direct"])
     skipped = f" (+{res['skipped']} unseen)" if res.get("skipped") else ""
     skipped += f" (+{res['unreachable']} unreachable)" if res.get("unreachable") else ""
+    skipped += f" ({res['one_view']} with one view)" if res.get("one_view") else ""
     raised = sum("error" in r for r in res["two_stage"])
     skipped += f" ({raised} raised)" if raised else ""
     return (f"| {name} | {condition} | {a['n']}{skipped} | {_fmt(a['rate'])} | {_fmt(b['rate'])} | {paper} | "
@@ -386,6 +434,9 @@ def main(argv=None) -> int:
     parser.add_argument("--grasp", action=argparse.BooleanOptionalAction, default=True,
                         help="held rows: tell the two-stage method the gripper's pads and opening (pad-contact "
                              "prior); --no-grasp: not")
+    parser.add_argument("--second-view", type=float, default=None, metavar="DEG",
+                        help="held rows: the two-stage method also sees the object after the wrist turned DEG "
+                             "degrees (a second view; default: one view)")
     parser.add_argument("--rows", nargs="*", default=None, metavar="NAME:free|held",
                         help="only these rows, e.g. 'foam box:free' 'mug:held' (default: all)")
     args = parser.parse_args(argv)
@@ -407,11 +458,13 @@ def main(argv=None) -> int:
     start = time.perf_counter()
     for name, library, paper2, paperd, grasped in table:
         condition = "held (Gen3 Lite)" if grasped else "free"
+        if grasped and args.second_view:
+            condition += f", 2nd view wrist {args.second_view:g} deg"
         if library not in available:
             lines.append(f"| {name} | {condition} | – | skipped: '{library}' needs ../shared/data |")
             continue
         res = run_row(library, grasped, trials, args.seed, failures, texture=args.texture == "transferred",
-                      config=config, grasp=args.grasp)
+                      config=config, grasp=args.grasp, second_view=args.second_view)
         paper = "–" if paper2 is None else f"{paper2} / {paperd}"
         lines.append(table_line(f"{name} ({library}, {SYMMETRY[library]})", condition, res, paper))
         plotted.append((name, condition.split()[0], (summary(res["two_stage"])["rate"], summary(res["direct"])["rate"]),

@@ -185,6 +185,35 @@ def test_direct_baseline_on_the_same_input(meshes):
     assert abs(result.scale / scale - 1.0) < 0.15
 
 
+def test_a_second_view_tells_the_hidden_handle(meshes):
+    """A mug seen with its handle behind the body is ambiguous from one view (measured:
+    the one-view result is the 180-degree flip, 12 mm off, at this pose); turned 90 degrees
+    about the vertical through its centre and seen again (``more_views``, as a held mug
+    after the wrist turns), the handle shows, and the pose in the first view's world is
+    found within the module's tolerances (measured 0.1 degrees, 1.1 mm, scale 0.995)."""
+    from drake_twin.twin.align import MovedView
+
+    mesh, scale = meshes["mug"], 0.1
+    away = -X_WC[:2, 3]  # the handle (mesh +x) points away from the camera, hidden by the body
+    X_WO = make_transform(rotation_from_axis_angle([0, 0, 1], np.arctan2(away[1], away[0]) + 0.3), [0, 0, scale / 2])
+    c = X_WO[:3, 3]
+    X_moved = make_transform(None, c) @ make_transform(rotation_from_axis_angle([0, 0, 1], np.pi / 2), -c)
+    first = observe(mesh, X_WO, scale, np.random.default_rng(1))
+    second = MovedView(observe(mesh, X_moved @ X_WO, scale, np.random.default_rng(2)), X_moved)
+    result = align_two_stage(mesh, first, AlignConfig(), rng=np.random.default_rng(0), more_views=(second,))
+    dp, da = pose_errors(result.X_WO, X_WO)
+    assert dp < POSITION_TOL and da < ANGLE_TOL, (dp, np.degrees(da))
+    assert abs(result.scale / scale - 1.0) < SCALE_TOL
+
+
+def test_moved_view_needs_a_rigid_motion(meshes):
+    from drake_twin.twin.align import MovedView
+
+    obs = observe(meshes["mug"], make_transform(None, [0, 0, 0.05]), 0.1, np.random.default_rng(1))
+    with pytest.raises(AlignmentError, match="rigid"):
+        MovedView(obs, np.diag([2.0, 1.0, 1.0, 1.0]))
+
+
 def test_grasped_object_with_gripper_excluded(meshes):
     mesh, scale = meshes["l_block"], 0.12
     X_WO = make_transform(rotation_from_rpy([0.3, 0.2, 0.4]), [0.0, 0.0, 0.1])

@@ -254,6 +254,33 @@ def test_speed_benchmark_draws_the_table_i_held_observations():
     assert mask.any()
 
 
+def test_wrist_turned_view_moves_the_held_object_with_the_tool():
+    """The second view of a held object: the motion is the wrist's turn about the tool's
+    approach axis (the tool origin and that axis stay put, the turn is 90 degrees, to
+    1e-6), the world's object is where the motion puts it, and the new view shows it."""
+    import zlib
+
+    from drake_twin.geometry import rotation_angle
+    from drake_twin.world import build_world, load_scenario
+    from drake_twin.world.kinematics import tool_pose
+
+    world = build_world(load_scenario(bench._scenario("blue_cup", True)))
+    mesh = trimesh.load(world.objects["target"].visual_mesh, force="mesh")
+    rng = np.random.default_rng([0, 0, zlib.crc32(b"blue_cup"), 1])
+    X_WO, _, grasp = bench.held_pose(world, bench.grasp_samples(mesh), rng)
+    X_WT = tool_pose(world)
+    world.set_object_poses({"target": X_WO})
+    bench._view(world, rng, X_WO[:3, 3])
+    moved, X_WO_after = bench.wrist_turned_view(world, X_WO, grasp, 90.0, np.random.default_rng(1))
+    X_WT_after = tool_pose(world)
+    np.testing.assert_allclose(moved.X_moved @ X_WT, X_WT_after, atol=1e-9)
+    np.testing.assert_allclose(X_WT_after[:3, 3], X_WT[:3, 3], atol=1e-6)
+    np.testing.assert_allclose(X_WT_after[:3, 2], X_WT[:3, 2], atol=1e-6)
+    assert abs(np.degrees(rotation_angle(moved.X_moved[:3, :3])) - 90.0) < 1e-6
+    np.testing.assert_allclose(world.object_poses()["target"], X_WO_after, atol=1e-9)
+    assert moved.observation.mask.any()
+
+
 def test_speed_benchmark_rejects_an_unknown_texture_choice(capsys):
     """--texture names the generated meshes' texture: a typo is an argparse error (exit 2)
     naming the valid choices, before any row runs."""

@@ -8,11 +8,11 @@ from drake_twin.twin.align.pipeline import align_direct, align_two_stage, initia
 from drake_twin.twin.align.select import (TextureSampler, albedo_image, box_turn_seeds, chroma_agreement,
                                           color_agreement, texture_agreement, view_score)
 from drake_twin.twin.align.rotations import covering_radius, rotation_distances, super_fibonacci_rotations
-from drake_twin.twin.align.types import (AlignConfig, AlignmentError, AlignmentResult, ExcludeFn, Observation,
-                                         as_exclude_fn, boxes_exclude_fn)
+from drake_twin.twin.align.types import (AlignConfig, AlignmentError, AlignmentResult, ExcludeFn, MovedView,
+                                         Observation, as_exclude_fn, boxes_exclude_fn)
 
 __all__ = [
-    "AlignConfig", "AlignmentError", "AlignmentResult", "ExcludeFn", "Observation", "as_exclude_fn",
+    "AlignConfig", "AlignmentError", "AlignmentResult", "ExcludeFn", "MovedView", "Observation", "as_exclude_fn",
     "boxes_exclude_fn", "align_two_stage", "align_direct", "initial_scale", "super_fibonacci_rotations",
     "rotation_distances", "covering_radius", "CropView", "make_crop", "coarse_search", "CoarseResult",
     "score_depth", "DinoV2Features", "box_turn_seeds", "view_score", "color_agreement",

@@ -17,6 +17,7 @@ from __future__ import annotations
 import dataclasses
 import logging
 import time
+from dataclasses import dataclass
 
 import numpy as np
 import trimesh
@@ -31,8 +32,8 @@ from drake_twin.twin.align.rotations import elongation, principal_axis_rotations
 from drake_twin.twin.align.spin import spin_search, symmetry_axes
 from drake_twin.twin.align.select import (TextureSampler, box_turn_seeds, color_agreement, texture_agreement,
                                           view_score)
-from drake_twin.twin.align.types import (AlignConfig, AlignmentError, AlignmentResult, Observation, as_exclude_fn,
-                                         check_mesh)
+from drake_twin.twin.align.types import (AlignConfig, AlignmentError, AlignmentResult, MovedView, Observation,
+                                         as_exclude_fn, check_mesh)
 from drake_twin.twin.render import MeshRenderer
 
 __all__ = ["align_two_stage", "align_direct", "initial_scale"]
@@ -103,6 +104,48 @@ def _selection_score(renderer: MeshRenderer, crop, X_WO: np.ndarray, scale: floa
     return float(score)
 
 
+@dataclass(frozen=True)
+class _View:
+    """One observation as the refinement and the selection see it: its coarse and
+    full-resolution crops and the object's motion from the first observation (``None``:
+    the first itself, whose world frame poses are given in)."""
+
+    crop: CropView
+    crop_hi: CropView
+    X_moved: np.ndarray | None = None
+
+    def pose(self, X_WO: np.ndarray) -> np.ndarray:
+        return X_WO if self.X_moved is None else self.X_moved @ X_WO
+
+    def to_first(self, p_W: np.ndarray) -> np.ndarray:
+        return p_W if self.X_moved is None else transform_points(invert(self.X_moved), p_W)
+
+
+def _as_views(views) -> list:
+    """A :class:`_View` list as given; one crop: a single view at that resolution."""
+    return [_View(views, views)] if isinstance(views, CropView) else views
+
+
+def _model_cloud(renderer: MeshRenderer, views: list, X_WO: np.ndarray, scale: float, radius_O: float,
+                 config: AlignConfig) -> np.ndarray:
+    """The model's visible partial cloud (:func:`_model_partial`) in every view's
+    full-resolution crop, in the first view's world: what the registration moves."""
+    clouds = [v.to_first(_model_partial(renderer, v.crop_hi, v.pose(X_WO), scale, radius_O, config)[0]) for v in views]
+    return clouds[0] if len(clouds) == 1 else np.concatenate(clouds)
+
+
+def _mean(scores: list) -> float:
+    return scores[0] if len(scores) == 1 else float(np.mean(scores))
+
+
+def _judge(renderer: MeshRenderer, views: list, X_WO: np.ndarray, scale: float, radius_O: float,
+           config: AlignConfig, sampler=None, *, coarse: bool = False) -> float:
+    """The selection score (:func:`_selection_score`) of a pose, the mean over the views
+    (the full-resolution crops; ``coarse``: the coarse ones)."""
+    return _mean([_selection_score(renderer, v.crop if coarse else v.crop_hi, v.pose(X_WO), scale, radius_O, config,
+                                   sampler) for v in views])
+
+
 def _contact_penalty(refined: list, points_O: np.ndarray | None, grasp: GraspContact | None,
                      config: AlignConfig) -> np.ndarray:
     """Selection penalty of each refined ``(X_WO, scale, score)``: ``contact_weight`` times
@@ -117,25 +160,29 @@ def _contact_penalty(refined: list, points_O: np.ndarray | None, grasp: GraspCon
     return config.contact_weight * np.maximum(residual - config.contact_slack, 0.0) / grasp.width
 
 
-def _refine(renderer: MeshRenderer, crop_hi, p_WP, X_WO: np.ndarray, scale: float, radius_O: float,
+def _refine(renderer: MeshRenderer, views, p_WP, X_WO: np.ndarray, scale: float, radius_O: float,
             voxel: float, config: AlignConfig, rng: np.random.Generator, *,
             ransac: bool = True) -> tuple[np.ndarray, float, float]:
     """Bbox scale + RANSAC/ICP rounds from one coarse hypothesis (``ransac=False``: ICP
     only) onto the observed cloud ``p_WP`` (an array or a :class:`TargetCloud` shared by
-    the calls); returns ``(X_WO, scale, score)`` with the re-rendered depth score of the result."""
+    the calls; with more views, all of theirs in the first view's world); ``views``: a
+    :class:`_View` list, or one crop (a single view). Returns ``(X_WO, scale, score)`` with
+    the re-rendered depth score of the result (the mean over the views)."""
+    views = _as_views(views)
+    crop_hi = views[0].crop_hi
     target = TargetCloud.of(p_WP)
     p_WP = target.points
     X_WO = X_WO.copy()
     best_score = -np.inf
     for round_ in range(config.refine_rounds):
-        p_model, _ = _model_partial(renderer, crop_hi, X_WO, scale, radius_O, config)
+        p_model = _model_cloud(renderer, views, X_WO, scale, radius_O, config)
         if len(p_model) < 30:
             raise AlignmentError("the model's rendered partial cloud is (almost) empty at the coarse pose")
         k = float(np.clip(bbox_scale_ratio(p_model, p_WP), 0.7, 1.4))
         m = p_model.mean(axis=0)
         X_WO[:3, 3] = m + k * (X_WO[:3, 3] - m)
         scale *= k
-        p_model, _ = _model_partial(renderer, crop_hi, X_WO, scale, radius_O, config)
+        p_model = _model_cloud(renderer, views, X_WO, scale, radius_O, config)
         candidates = register(p_model, target, config, rng, voxel=voxel, use_ransac=ransac and round_ == 0)
         best_score, X_best = -np.inf, X_WO
         for candidate in candidates:
@@ -144,20 +191,20 @@ def _refine(renderer: MeshRenderer, crop_hi, p_WP, X_WO: np.ndarray, scale: floa
                 continue  # a registration outlier that puts the object behind the camera: nothing to render
             if np.linalg.norm(X_candidate[:3, 3] - p_WP.mean(axis=0)) > 10 * scale * radius_O:
                 continue  # an outlier that moves the object several sizes away from what was seen
-            _, depth = _model_partial(renderer, crop_hi, X_candidate, scale, radius_O)
-            candidate_score = score_depth(depth, crop_hi, config)
+            candidate_score = _mean([score_depth(_model_partial(renderer, v.crop_hi, v.pose(X_candidate), scale,
+                                                                radius_O)[1], v.crop_hi, config) for v in views])
             if candidate_score > best_score:
                 best_score, X_best = candidate_score, X_candidate
         X_WO = X_best
     return X_WO, float(scale), float(best_score)
 
 
-def _axis_spins(renderer: MeshRenderer, crop, crop_hi, target: TargetCloud, refined: list, axes: list,
+def _axis_spins(renderer: MeshRenderer, views: list, target: TargetCloud, refined: list, axes: list,
                 radius_O: float, voxel: float, config: AlignConfig, rng: np.random.Generator, sampler) -> list:
     """Refined poses ``(X_WO, scale, score)`` found by turning the ``axis_spin_top_k`` best
     of ``refined`` about the mesh's near-symmetry ``axes`` (:mod:`~drake_twin.twin.align.spin`):
-    the ``axis_spin_keep`` best turns by the selection score in the coarse ``crop`` (a
-    quarter of ``crop_hi``'s pixels: ~5 instead of ~20 ms), each ICP-refined (the turn
+    the ``axis_spin_keep`` best turns by the selection score in the ``views``' coarse crops
+    (a quarter of the full resolution's pixels: ~5 instead of ~20 ms), each ICP-refined (the turn
     puts a hidden handle where it may be; ICP fits what of it shows) and scored again. One
     spin per family: a pose whose axis line lies where an already-spun pose's does (same
     sense within 10 degrees, within a tenth of the radius) is a turn of it; its upside-down
@@ -174,18 +221,18 @@ def _axis_spins(renderer: MeshRenderer, crop, crop_hi, target: TargetCloud, refi
                    and np.linalg.norm(np.cross(point - p, d)) < 0.1 * scale * radius_O for d, p in lines):
                 continue
             lines.append((direction, point))
-            turns = spin_search(lambda X: _selection_score(renderer, crop, X, scale, radius_O, config, sampler),
+            turns = spin_search(lambda X: _judge(renderer, views, X, scale, radius_O, config, sampler, coarse=True),
                                 X_WO, scale, axis, config.axis_spin_steps, config.axis_spin_keep)
             for X, _ in turns:
                 try:
-                    X, s, _ = _refine(renderer, crop_hi, target, X, scale, radius_O, voxel, one_round, rng, ransac=False)
+                    X, s, _ = _refine(renderer, views, target, X, scale, radius_O, voxel, one_round, rng, ransac=False)
                 except AlignmentError:
                     continue
-                found.append((X, s, _selection_score(renderer, crop_hi, X, s, radius_O, config, sampler)))
+                found.append((X, s, _judge(renderer, views, X, s, radius_O, config, sampler)))
     return found
 
 
-def _polish(renderer: MeshRenderer, crop_hi, target: TargetCloud, X_WO: np.ndarray, scale: float, score: float,
+def _polish(renderer: MeshRenderer, views, target, X_WO: np.ndarray, scale: float, score: float,
             radius_O: float, voxel: float, config: AlignConfig, rng: np.random.Generator, sampler,
             points_O: np.ndarray | None, grasp: GraspContact | None) -> tuple[np.ndarray, float]:
     """The selected pose after ``polish_rounds`` more bbox-scale + ICP rounds at
@@ -198,12 +245,12 @@ def _polish(renderer: MeshRenderer, crop_hi, target: TargetCloud, X_WO: np.ndarr
     only the texture's agreement, part of the selection score, tells."""
     polish = dataclasses.replace(config, refine_rounds=config.polish_rounds)
     try:
-        X, s, _ = _refine(renderer, crop_hi, target, X_WO, scale, radius_O, config.polish_voxel * voxel, polish, rng,
+        X, s, _ = _refine(renderer, views, target, X_WO, scale, radius_O, config.polish_voxel * voxel, polish, rng,
                           ransac=False)
     except AlignmentError as exc:  # renders (almost) nothing at a finer voxel: keep the selected pose
         _LOG.info("polish skipped: %s", exc)
         return X_WO, scale
-    polished = _selection_score(renderer, crop_hi, X, s, radius_O, config, sampler)
+    polished = _judge(renderer, _as_views(views), X, s, radius_O, config, sampler)
     polished -= float(_contact_penalty([(X, s, polished)], points_O, grasp, config)[0])
     _LOG.info("polish: selection score %.3f -> %.3f (%s)", score, polished, "kept" if polished >= score else "undone")
     return (X, s) if polished >= score else (X_WO, scale)
@@ -212,7 +259,7 @@ def _polish(renderer: MeshRenderer, crop_hi, target: TargetCloud, X_WO: np.ndarr
 def align_two_stage(mesh: trimesh.Trimesh, observation: Observation, config: AlignConfig | None = None, *,
                     rng: np.random.Generator, exclude_fn=None, X_WG: np.ndarray | None = None,
                     renderer: MeshRenderer | None = None, features=None,
-                    grasp: GraspContact | None = None) -> AlignmentResult:
+                    grasp: GraspContact | None = None, more_views: tuple[MovedView, ...] = ()) -> AlignmentResult:
     """Align ``mesh`` (its own frame, any scale) to ``observation``.
 
     exclude_fn : callable ``p_WP (N, 3) -> (N,) bool`` (True = robot) or a list of
@@ -225,6 +272,12 @@ def align_two_stage(mesh: trimesh.Trimesh, observation: Observation, config: Ali
         contact-consistent turns of the best coarse hypotheses are rendered too, with
         ``config.contact_weight`` the selection prefers poses that touch both pads (both
         off by default).
+    more_views : further observations of the object after known motions of it
+        (:class:`~drake_twin.twin.align.types.MovedView`: a held object after the wrist
+        turned). The coarse stage searches the first view; every refinement registers the
+        model's visible clouds of all views onto all observed clouds, and every selection
+        score is the mean over the views, so a handle hidden in one view counts where
+        another shows it. The result is the pose in the first view's world.
     """
     config = config or AlignConfig()
     timings: dict[str, float] = {}
@@ -268,7 +321,17 @@ def align_two_stage(mesh: trimesh.Trimesh, observation: Observation, config: Ali
     crop_hi = make_crop(obs, p_WP, config.refine_render_size, config.crop_margin, exclude_fn,
                         dropout_px=config.occluder_dropout_px)
     voxel = auto_voxel(p_WP, config)
-    target = TargetCloud(p_WP)  # the observed cloud downsampled once per voxel for every registration below
+    views, observed = [_View(crop, crop_hi)], [p_WP]
+    for moved in more_views:
+        moved_exclude = as_exclude_fn(moved.exclude_fn)
+        obs_k, p_k = _observed_cloud(moved.observation, moved_exclude)
+        views.append(_View(make_crop(obs_k, p_k, config.render_size, config.crop_margin, moved_exclude,
+                                     dropout_px=config.occluder_dropout_px),
+                           make_crop(obs_k, p_k, config.refine_render_size, config.crop_margin, moved_exclude,
+                                     dropout_px=config.occluder_dropout_px), moved.X_moved))
+        observed.append(views[-1].to_first(p_k))
+    # the observed clouds (in the first view's world) downsampled once per voxel for every registration below
+    target = TargetCloud(p_WP if len(observed) == 1 else np.concatenate(observed))
     # Refine the best few distinct hypotheses fully, and the best one turned about its
     # box axes, and keep the one whose re-rendered view agrees best with the observation
     # (select.py): a coarse score cannot always tell an object from its turned copy (a
@@ -291,36 +354,36 @@ def align_two_stage(mesh: trimesh.Trimesh, observation: Observation, config: Ali
     refined, failures = [], []
     for X, s, ransac in starts:
         try:
-            X, s, _ = _refine(renderer, crop_hi, target, X, s, radius_O, voxel, first_round, rng, ransac=ransac)
+            X, s, _ = _refine(renderer, views, target, X, s, radius_O, voxel, first_round, rng, ransac=ransac)
         except AlignmentError as exc:  # this hypothesis renders (almost) nothing; others may
             failures.append(str(exc))
             continue
-        refined.append((X, s, _selection_score(renderer, crop_hi, X, s, radius_O, config, sampler)))
+        refined.append((X, s, _judge(renderer, views, X, s, radius_O, config, sampler)))
     if config.refine_rounds > 1:
         more_rounds = dataclasses.replace(config, refine_rounds=config.refine_rounds - 1)
         penalty = _contact_penalty(refined, contact_points, grasp, config)
         kept = sorted(range(len(refined)), key=lambda i: penalty[i] - refined[i][2])[: config.refine_keep]
         for i in kept:
             try:
-                X, s, _ = _refine(renderer, crop_hi, target, *refined[i][:2], radius_O, voxel, more_rounds, rng,
+                X, s, _ = _refine(renderer, views, target, *refined[i][:2], radius_O, voxel, more_rounds, rng,
                                   ransac=False)
             except AlignmentError:
                 continue  # keep the first-round pose of this start
-            refined[i] = (X, s, _selection_score(renderer, crop_hi, X, s, radius_O, config, sampler))
+            refined[i] = (X, s, _judge(renderer, views, X, s, radius_O, config, sampler))
     if not refined:
         raise AlignmentError(failures[0])
     if axes:
-        refined += _axis_spins(renderer, crop, crop_hi, target, refined, axes, radius_O, voxel, config, rng, sampler)
+        refined += _axis_spins(renderer, views, target, refined, axes, radius_O, voxel, config, rng, sampler)
     penalty = _contact_penalty(refined, contact_points, grasp, config)
     refined = [(X, s, score - p) for (X, s, score), p in zip(refined, penalty)]
     X_WO, scale, score = max(refined, key=lambda r: r[2])
     _LOG.info("refine: %d hypotheses, re-rendered scores %s", len(refined), [round(r[2], 3) for r in refined])
     if config.polish_rounds > 0:
-        X_WO, scale = _polish(renderer, crop_hi, target, X_WO, scale, score, radius_O, voxel, config, rng, sampler,
+        X_WO, scale = _polish(renderer, views, target, X_WO, scale, score, radius_O, voxel, config, rng, sampler,
                               contact_points, grasp)
     p_model, _ = _model_partial(renderer, crop_hi, X_WO, scale, radius_O)
     threshold = config.icp_threshold if config.icp_threshold is not None else 2.0 * voxel
-    rmse, fitness = evaluate(p_model, target, threshold, voxel)
+    rmse, fitness = evaluate(p_model, target if len(views) == 1 else p_WP, threshold, voxel)  # the first view's
     timings["refine"] = time.perf_counter() - t
     timings["total"] = time.perf_counter() - start
     X_GO = invert(np.asarray(X_WG, dtype=float)) @ X_WO if X_WG is not None else None

@@ -268,6 +268,30 @@ def boxes_exclude_fn(boxes: Sequence, *, margin: float = 0.0) -> ExcludeFn:
     return is_robot
 
 
+@dataclass(frozen=True)
+class MovedView:
+    """Another observation of the same object after a known rigid motion of it: a held
+    object seen again after the wrist turned (the camera need not move).
+
+    observation : the :class:`Observation` after the motion.
+    X_moved : ``(4, 4)`` the motion in the world: the object's pose there is
+        ``X_moved @ X_WO`` for its pose ``X_WO`` in the first observation (for a held
+        object ``X_WG' X_WG^-1``, the gripper's poses after and before).
+    exclude_fn : the robot's points in this view, as ``align_two_stage``'s ``exclude_fn``.
+    """
+
+    observation: Observation
+    X_moved: np.ndarray
+    exclude_fn: object = None
+
+    def __post_init__(self):
+        X = np.asarray(self.X_moved, dtype=float)
+        if X.shape != (4, 4) or not np.all(np.isfinite(X)) or not np.allclose(X[:3, :3].T @ X[:3, :3], np.eye(3),
+                                                                             atol=1e-6):
+            raise AlignmentError(f"MovedView.X_moved must be a finite rigid (4, 4) transform, got shape {X.shape}")
+        object.__setattr__(self, "X_moved", X)
+
+
 def as_exclude_fn(exclude) -> ExcludeFn | None:
     """``None``, a callable, or a sequence of boxes (see :func:`boxes_exclude_fn`)."""
     if exclude is None or callable(exclude):
