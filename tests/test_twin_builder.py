@@ -72,6 +72,31 @@ def test_grasped_twin_reports_X_GO(scene, tmp_path):
     np.testing.assert_allclose(twin.X_GO, invert(X_WG) @ twin.X_WO, atol=1e-12)  # a composition: float error only
 
 
+def test_more_views_of_a_held_object_carry_the_tools_motion(scene, tmp_path):
+    """A second view of a grasped object: its motion is the tool's from the first robot
+    state to the second (1e-12: a composition), the robot's points are removed at the
+    second tool pose; a second view without a first robot state, or whose state has no
+    tool pose, is a TwinError naming what is missing."""
+    from drake_twin.twin.builder import TwinError, _moved_views, _robot_pad
+
+    view, mask = scene["view"].view, scene["view"].mask("yellow_cube")
+    X_WG = make_transform(rotation_from_rpy([np.pi, 0.0, 0.4]), [0.3, 0.0, 0.2])
+    X_WG2 = make_transform(rotation_from_rpy([np.pi, 0.0, 0.4 + np.pi / 2]), [0.3, 0.0, 0.2])
+    (moved,) = _moved_views([(view, mask, RobotState(q={}, X_WG=X_WG2, gripper_width=0.05))], X_WG, TwinConfig())
+    np.testing.assert_allclose(moved.X_moved @ X_WG, X_WG2, atol=1e-12)
+    state2 = RobotState(q={}, X_WG=X_WG2, gripper_width=0.05)
+    p_W = X_WG2[:3, 3] + np.random.default_rng(0).uniform(-0.08, 0.08, (4000, 3))
+    at_second = gripper_exclude_fn(X_WG2, 0.05, TwinConfig(), pad=_robot_pad(state2))(p_W)
+    at_first = gripper_exclude_fn(X_WG, 0.05, TwinConfig(), pad=_robot_pad(state2))(p_W)
+    assert np.array_equal(moved.exclude_fn(p_W), at_second) and at_second.sum() > 100
+    assert not np.array_equal(at_second, at_first)  # the fingers turned with the wrist (a quarter turn)
+    with pytest.raises(TwinError, match="need robot_state"):
+        build_twin(view, mask, "yellow cube", rng=np.random.default_rng(0), out_dir=tmp_path,
+                   more_views=[(view, mask, RobotState(q={}, X_WG=X_WG2, gripper_width=0.05))])
+    with pytest.raises(TwinError, match=r"more_views\[0\]: its robot_state has no X_WG"):
+        _moved_views([(view, mask, RobotState(q={}))], X_WG, TwinConfig())
+
+
 def test_gripper_exclusion_keeps_the_held_object():
     X_WG = make_transform(rotation_from_rpy([0.0, 0.0, 0.5]), [0.3, 0.0, 0.2])
     is_robot = gripper_exclude_fn(X_WG, 0.05, TwinConfig())

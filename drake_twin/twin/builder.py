@@ -42,8 +42,8 @@ from drake_twin.episode import CameraView, RobotState
 from drake_twin.errors import DrakeTwinError, choices
 from drake_twin.geometry import invert, make_transform, pose_to_dict
 from drake_twin.runtime.files import atomic_write_json
-from drake_twin.twin.align import (AlignConfig, AlignmentResult, GraspContact, Observation, align_direct,
-                                    align_two_stage)
+from drake_twin.twin.align import (AlignConfig, AlignmentResult, GraspContact, MovedView, Observation,
+                                    align_direct, align_two_stage)
 from drake_twin.twin.align.types import ExcludeFn, as_exclude_fn, boxes_exclude_fn
 from drake_twin.twin.collision import convex_collision
 from drake_twin.twin.inertia import mass_properties
@@ -277,15 +277,41 @@ def _export(mesh: trimesh.Trimesh, path: pathlib.Path) -> pathlib.Path:
     return path
 
 
+def _moved_views(more_views, X_WG, config: TwinConfig) -> tuple:
+    """:class:`MovedView` s of a grasped object from ``(view, mask, robot_state)`` triples:
+    the motion is the tool's from the first state (``X_WG``) to each one's, the robot's
+    points removed at each state's tool pose and opening."""
+    more_views = tuple(more_views)
+    if not more_views:
+        return ()
+    if X_WG is None:
+        raise TwinError("more_views are views of a grasped object after the arm moved it: they need robot_state "
+                        "(with X_WG) for the first view too")
+    moved = []
+    for k, item in enumerate(more_views):
+        if len(item) != 3:
+            raise TwinError(f"more_views[{k}] must be (view, mask, robot_state), got {len(item)} items")
+        view_k, mask_k, state_k = item
+        if state_k is None or state_k.X_WG is None:
+            raise TwinError(f"more_views[{k}]: its robot_state has no X_WG (the tool pose that moved the object)")
+        X_WG_k = np.asarray(state_k.X_WG, dtype=float)
+        exclude_k = gripper_exclude_fn(X_WG_k, state_k.gripper_width, config, pad=_robot_pad(state_k))
+        moved.append(MovedView(Observation(_check_mask(view_k, mask_k), view_k), X_WG_k @ invert(X_WG), exclude_k))
+    return tuple(moved)
+
+
 def build_twin(view: CameraView, mask, label: str, config: TwinConfig | None = None, *,
                rng: np.random.Generator, out_dir: str | pathlib.Path, name: str | None = None,
                table_height: float | None = None, table_normal=(0.0, 0.0, 1.0),
-               robot_state: RobotState | None = None, exclude_fn=None, vlm=None) -> Twin:
+               robot_state: RobotState | None = None, exclude_fn=None, vlm=None, more_views=()) -> Twin:
     """Build the twin of the object under ``mask`` (``(H, W)`` bool of ``view``) and write
     ``<out_dir>/<slug>.sdf``, its meshes and ``<slug>.twin.json``. ``table_height`` (m,
     plane ``n · p = h`` with ``table_normal``) is estimated from the view when None.
     ``robot_state`` (with ``X_WG``) marks the object as grasped; ``exclude_fn`` maps
-    world points to True where they are the robot."""
+    world points to True where they are the robot. ``more_views``: for a grasped object,
+    ``(view, mask, robot_state)`` of it seen again after the arm moved it (the wrist
+    turned; each state with its ``X_WG``): the two-stage alignment uses them all
+    (``align_two_stage(more_views=)``), the pose is the first view's."""
     config = config or TwinConfig()
     name = sanitize_name(name or label)
     out_dir = pathlib.Path(out_dir)
@@ -302,6 +328,7 @@ def build_twin(view: CameraView, mask, label: str, config: TwinConfig | None = N
         if exclude_fn is None:
             exclude_fn = gripper_exclude_fn(X_WG, robot_state.gripper_width, config, pad=pad)
     exclude_fn = as_exclude_fn(exclude_fn)
+    moved = _moved_views(more_views, X_WG, config)
     if table_height is None:
         table_height, table_normal = _table_plane(view, mask, config, rng)
     normal = np.asarray(table_normal, dtype=float) / np.linalg.norm(table_normal)
@@ -324,7 +351,7 @@ def build_twin(view: CameraView, mask, label: str, config: TwinConfig | None = N
         observation = Observation(mask, view, p_WP)
         if config.align_method == "two_stage":
             alignment = align_two_stage(mesh, observation, config.align, rng=rng, exclude_fn=exclude_fn, X_WG=X_WG,
-                                        grasp=grasp)
+                                        grasp=grasp, more_views=moved)
         else:
             alignment = align_direct(mesh, observation, config.align, rng=rng, exclude_fn=exclude_fn, X_WG=X_WG)
         X_WO, scale = alignment.X_WO, float(alignment.scale)
