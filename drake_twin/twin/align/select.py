@@ -222,7 +222,7 @@ class TextureSampler:
     def __call__(self, p_O: np.ndarray) -> np.ndarray:
         """Texture RGB ``(N, 3)`` float (0-255) at points ``p_O (N, 3)`` of the unit mesh's frame."""
         # on every core for a full-resolution image only: the queries are independent, the
-        # result the same, but starting the threads costs ~2 ms (the idle 2-core machine:
+        # result the same, but starting the threads costs ~2 ms (this 2-core machine, A/B:
         # 14 k points 14.2 ms on one thread, 13.2 on both; a coarse crop's 3.5 k 4.7 vs 7.0)
         p_O = np.asarray(p_O, dtype=float).reshape(-1, 3)
         _, nearest = self._tree.query(p_O, workers=-1 if len(p_O) >= self.PARALLEL_QUERIES else 1)
