@@ -204,7 +204,8 @@ def _axis_spins(renderer: MeshRenderer, views: list, target: TargetCloud, refine
     """Refined poses ``(X_WO, scale, score)`` found by turning the ``axis_spin_top_k`` best
     of ``refined`` about the mesh's near-symmetry ``axes`` (:mod:`~drake_twin.twin.align.spin`):
     the ``axis_spin_keep`` best turns by the selection score in the ``views``' coarse crops
-    (a quarter of the full resolution's pixels: ~5 instead of ~20 ms), each ICP-refined (the turn
+    (a quarter of the full resolution's pixels: a textured mug's score ~18 instead of ~38 ms
+    on the busy 2-core machine, session 8), each ICP-refined (the turn
     puts a hidden handle where it may be; ICP fits what of it shows) and scored again. One
     spin per family: a pose whose axis line lies where an already-spun pose's does (same
     sense within 10 degrees, within a tenth of the radius) is a turn of it; its upside-down
