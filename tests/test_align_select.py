@@ -125,6 +125,29 @@ def test_albedo_image_is_the_texture_without_the_lights(scene):
     assert len(np.unique(color[seen].reshape(-1, 3), axis=0)) > 20  # the lit render is shaded
 
 
+def test_exact_texels_from_the_rendered_triangles(scene):
+    """With the ray-cast image's triangles (render_surface) each shown pixel gets the texel at
+    its own surface point: one of the three texture colours exactly, and the band's pixels
+    where the band is (0 tolerance: the texture's patches are uniform); the lattice lookup
+    gives the same colour on all but its lattice spacing's worth of border pixels (measured
+    0.5 %; 3 % allowed)."""
+    mesh, X_WO, obs, crop, renderer, sampler = scene
+    X_OV = invert(invert(crop.X_WV) @ X_WO)
+    surface = renderer.render_surface(X_OV, crop.intrinsics, scale=SCALE, near=0.05, far=3.0)
+    seen = np.isfinite(surface.depth)
+    exact = albedo_image(sampler, surface.depth, crop, X_WO, SCALE, surface)
+    lattice = albedo_image(sampler, surface.depth, crop, X_WO, SCALE)
+    palette = np.array([YELLOW, RED, BLUE], dtype=float)
+    distance = np.abs(exact[seen][:, None, :] - palette[None]).sum(axis=2)
+    assert seen.sum() > 1000 and np.all(distance.min(axis=1) == 0.0)
+    # the blue band (the middle third of the -y face, one of the three faces in view: measured
+    # 0.127 of the shown pixels); the red one is on the +y face, out of view
+    assert 0.08 < np.mean(distance.argmin(axis=1) == 2) < 0.2 and not np.any(distance.argmin(axis=1) == 1)
+    assert np.mean(np.all(exact[seen] == lattice[seen], axis=1)) > 0.97
+    with pytest.raises(AlignmentError, match="face indices must be in"):
+        sampler.at_faces(np.array([len(mesh.faces)]), np.zeros((1, 2)))
+
+
 def test_textured_renderer_depth_is_the_bare_meshs_and_its_colour_the_texture(scene):
     """A textured mesh's depth is rendered from its bare copy (no texture written for depth:
     the renderer's set-up was ~0.45 s of a textured alignment with a 2048x2048 texture); its
@@ -154,9 +177,8 @@ def test_repeated_depth_render_is_remembered_not_shared(scene, monkeypatch):
     renderer = MeshRenderer(mesh)
     X_OV = invert(invert(crop.X_WV) @ X_WO)
     calls = []
-    query = renderer._depth_scene.query
-    monkeypatch.setattr(renderer._depth_scene, "query", type("Spy", (), {
-        "RenderDepthImage": lambda _, *a: calls.append(1) or query.RenderDepthImage(*a)})())
+    engine = renderer._raycast
+    monkeypatch.setattr(engine, "render", lambda *a: calls.append(1) or type(engine).render(engine, *a))
     first = renderer.render_depth(X_OV, crop.intrinsics, scale=SCALE, near=0.05, far=3.0)
     first[np.isfinite(first)] = 0.0  # the caller's copy
     again = renderer.render_depth(X_OV, crop.intrinsics, scale=SCALE, near=0.05, far=3.0)

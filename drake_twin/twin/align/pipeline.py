@@ -65,6 +65,15 @@ def initial_scale(mesh: trimesh.Trimesh, p_WP: np.ndarray, rng: np.random.Genera
     return float(np.mean(obs_ext[:2] / np.maximum(mesh_ext[:2], 1e-9)))
 
 
+def _camera_of(crop: CropView, X_WO: np.ndarray, scale: float, radius_O: float) -> dict:
+    """The renderer's arguments (``X_OC, intrinsics, scale, near, far``) for the mesh at
+    ``(X_WO, scale)`` in ``crop``'s camera, clipped to +-3 object radii about its centre."""
+    X_VO = invert(crop.X_WV) @ X_WO
+    z = float(X_VO[2, 3])
+    return dict(X_OC=invert(X_VO), intrinsics=crop.intrinsics, scale=scale, near=max(1e-3, z - 3 * scale * radius_O),
+                far=z + 3 * scale * radius_O)
+
+
 def _model_partial(renderer: MeshRenderer, crop: CropView, X_WO: np.ndarray, scale: float, radius_O: float,
                    occlusion: AlignConfig | None = None):
     """World-frame visible cloud of the mesh at ``(X_WO, scale)`` seen by ``crop``'s camera,
@@ -74,10 +83,7 @@ def _model_partial(renderer: MeshRenderer, crop: CropView, X_WO: np.ndarray, sca
     partner for them (they shrank the bbox scale of held objects by 10-20 %). With
     ``refine_mask_dropouts`` it also leaves out the object's pixels the sensor returned no
     depth for (the observed cloud has no points there either; they line a finger's edge)."""
-    X_VO = invert(crop.X_WV) @ X_WO
-    z = float(X_VO[2, 3])
-    depth = renderer.render_depth(invert(X_VO), crop.intrinsics, scale=scale, near=max(1e-3, z - 3 * scale * radius_O),
-                                  far=z + 3 * scale * radius_O)
+    depth = renderer.render_depth(**_camera_of(crop, X_WO, scale, radius_O))
     shown = depth
     if occlusion is not None and occlusion.refine_occlusion:
         shown = np.where(occluded_pixels(depth, crop, occlusion), np.nan, shown)
@@ -94,7 +100,11 @@ def _selection_score(renderer: MeshRenderer, crop, X_WO: np.ndarray, scale: floa
     _, depth = _model_partial(renderer, crop, X_WO, scale, radius_O)
     score = view_score(depth, crop, config)
     if sampler is not None and config.selection_color_weight > 0 and np.isfinite(score):
-        agreement = texture_agreement(sampler, depth, crop, X_WO, scale, print_weight=config.selection_print_weight)
+        # the ray-cast image's triangles give the exact texels (the depth render's own, remembered)
+        surface = renderer.render_surface(**_camera_of(crop, X_WO, scale, radius_O)) \
+            if renderer.depth_engine == "raycast" else None
+        agreement = texture_agreement(sampler, depth, crop, X_WO, scale, print_weight=config.selection_print_weight,
+                                      surface=surface)
         return float(score + config.selection_color_weight * agreement)
     if renderer.textured and config.selection_color_weight > 0 and np.isfinite(score):
         z = float((invert(crop.X_WV) @ X_WO)[2, 3])

@@ -178,16 +178,21 @@ def color_agreement(color_r: np.ndarray, depth_r: np.ndarray, crop, *, bins: flo
 
 
 class TextureSampler:
-    """The texture colour (albedo, no lighting) of a textured mesh at points on its surface.
+    """The texture colour (albedo, no lighting) of a textured mesh's surface.
 
     The rendered colour of a dark object is quantised to a few grey levels (the foam
     brick renders at red ~15 of 255), so its print barely shows; the texture itself has
-    the full 8 bits. Built once per mesh: a barycentric lattice on every face, about
-    ``spacing`` x the mesh's largest extent apart, each lattice point with its texture
-    colour; a query returns the colour of the nearest lattice point (deterministic, no
-    random draw). A face is split into at most ``max_subdivision`` steps per side (a
-    12-triangle box gets 64, ~2000 points a face). Spacing 0.02 and 0.01 selected alike
-    on the recorded trials (75 of 76); 0.02 builds in ~0.07 s for a 3000-face mesh.
+    the full 8 bits. Two lookups:
+
+    * :meth:`at_faces`, exact: the texel at the UV of a point given by its triangle and
+      barycentric coordinates (what a ray-cast :class:`~drake_twin.twin.render.SurfaceImage`
+      holds per pixel), nearest texel as ``trimesh.visual.color.uv_to_color``;
+    * calling the sampler with points: the colour of the nearest point of a barycentric
+      lattice on every face, about ``spacing`` x the mesh's largest extent apart (a face
+      split into at most ``max_subdivision`` steps per side: a 12-triangle box gets 64,
+      ~2000 points a face), for depth images without triangles (VTK's). Built on the
+      first such call (~0.07 s for a 3000-face mesh at spacing 0.02; 0.02 and 0.01
+      selected alike on the recorded trials, 75 of 76).
     """
 
     def __init__(self, mesh: trimesh.Trimesh, *, spacing: float = 0.02, max_subdivision: int = 64):
@@ -198,11 +203,18 @@ class TextureSampler:
         if not 0 < spacing <= 1 or max_subdivision < 1:
             raise AlignmentError(f"TextureSampler: spacing must be in (0, 1] of the extent and max_subdivision >= 1, "
                                  f"got {spacing}, {max_subdivision}")
-        triangles = np.asarray(mesh.triangles, dtype=float)
-        uv = np.asarray(visual.uv, dtype=float)[np.asarray(mesh.faces)]
-        extent = float(np.ptp(mesh.vertices, axis=0).max())
+        self._mesh, self._image = mesh, image
+        self._spacing, self._max_subdivision = spacing, max_subdivision
+        self._face_uv = np.asarray(visual.uv, dtype=float)[np.asarray(mesh.faces)]  # (F, 3, 2)
+        self._texels = np.asarray(image.convert("RGB"), dtype=np.float32)  # (h, w, 3)
+        self._tree = self._rgb = None
+
+    def _lattice(self) -> None:
+        """The barycentric lattice of every face and its texture colours (on first use)."""
+        triangles = np.asarray(self._mesh.triangles, dtype=float)
+        extent = float(np.ptp(self._mesh.vertices, axis=0).max())
         edge = np.linalg.norm(triangles - np.roll(triangles, 1, axis=1), axis=2).max(axis=1)
-        levels = np.clip(np.ceil(edge / (spacing * extent)), 1, max_subdivision).astype(int)
+        levels = np.clip(np.ceil(edge / (self._spacing * extent)), 1, self._max_subdivision).astype(int)
         points, uvs = [], []
         for k in np.unique(levels):
             i, j = np.meshgrid(np.arange(k + 1), np.arange(k + 1))
@@ -210,17 +222,22 @@ class TextureSampler:
             bary = np.column_stack([i[keep], j[keep], k - i[keep] - j[keep]]) / k  # (M, 3)
             faces = levels == k
             points.append(np.einsum("mi,fij->fmj", bary, triangles[faces]).reshape(-1, 3))
-            uvs.append(np.einsum("mi,fij->fmj", bary, uv[faces]).reshape(-1, 2))
+            uvs.append(np.einsum("mi,fij->fmj", bary, self._face_uv[faces]).reshape(-1, 2))
         self._tree = cKDTree(np.concatenate(points))
-        self._rgb = trimesh.visual.color.uv_to_color(np.concatenate(uvs), image)[:, :3].astype(np.float32)
+        self._rgb = trimesh.visual.color.uv_to_color(np.concatenate(uvs), self._image)[:, :3].astype(np.float32)
 
     PARALLEL_QUERIES = 8192  # queries from which the KD-tree search runs on every core
 
     def __len__(self) -> int:
+        """Points of the lattice (built by this call if not yet)."""
+        if self._tree is None:
+            self._lattice()
         return len(self._rgb)
 
     def __call__(self, p_O: np.ndarray) -> np.ndarray:
         """Texture RGB ``(N, 3)`` float (0-255) at points ``p_O (N, 3)`` of the unit mesh's frame."""
+        if self._tree is None:
+            self._lattice()
         # on every core for a full-resolution image only: the queries are independent, the
         # result the same, but starting the threads costs ~2 ms (this 2-core machine, A/B:
         # 14 k points 14.2 ms on one thread, 13.2 on both; a coarse crop's 3.5 k 4.7 vs 7.0)
@@ -228,14 +245,39 @@ class TextureSampler:
         _, nearest = self._tree.query(p_O, workers=-1 if len(p_O) >= self.PARALLEL_QUERIES else 1)
         return self._rgb[nearest]
 
+    def at_faces(self, face: np.ndarray, bary: np.ndarray) -> np.ndarray:
+        """Texture RGB ``(N, 3)`` float (0-255) of the points ``face (N,)`` (triangle index)
+        and ``bary (N, 2)`` (barycentric ``(b1, b2)``: ``(1 - b1 - b2) v0 + b1 v1 + b2 v2``).
+        The full-resolution texel: the texture at a pixel's footprint (a Gaussian pyramid
+        level) selected the same on Table I's mug rows (alignment.md, session 9)."""
+        face = np.asarray(face, dtype=np.int64).ravel()
+        if len(face) and (face.min() < 0 or face.max() >= len(self._face_uv)):
+            raise AlignmentError(f"TextureSampler.at_faces: face indices must be in [0, {len(self._face_uv)}), "
+                                 f"got {face.min()}..{face.max()}")
+        b = np.asarray(bary, dtype=float).reshape(-1, 2)
+        tri = self._face_uv[face]  # (N, 3, 2)
+        uv = (1.0 - b[:, :1] - b[:, 1:]) * tri[:, 0] + b[:, :1] * tri[:, 1] + b[:, 1:] * tri[:, 2]
+        h, w = self._texels.shape[:2]
+        x = np.round((uv[:, 0] * (w - 1)) % w).astype(np.int64) % w  # the texel uv_to_color reads
+        y = np.round(((1.0 - uv[:, 1]) * (h - 1)) % h).astype(np.int64) % h
+        return self._texels[y, x]
 
-def albedo_image(sampler: TextureSampler, depth_r: np.ndarray, crop, X_WO: np.ndarray, scale: float) -> np.ndarray:
+
+def albedo_image(sampler: TextureSampler, depth_r: np.ndarray, crop, X_WO: np.ndarray, scale: float,
+                 surface=None) -> np.ndarray:
     """The texture colour ``(h, w, 3)`` float of the surface a rendered depth ``(h, w)``
     shows (the mesh at ``(X_WO, scale)`` in ``crop``'s camera), NaN where it shows none:
-    the rendered colour without the renderer's lights or 8-bit shading."""
+    the rendered colour without the renderer's lights or 8-bit shading. With the render's
+    ``surface`` (a :class:`~drake_twin.twin.render.SurfaceImage` of the same image) the
+    exact texel of each pixel's triangle point; without, the nearest lattice point's
+    colour of the back-projected pixel."""
     seen = np.isfinite(depth_r)
     out = np.full(depth_r.shape + (3,), np.nan, dtype=np.float32)
-    if seen.any():
+    if not seen.any():
+        return out
+    if surface is not None:
+        out[seen] = sampler.at_faces(surface.face[seen], surface.bary[seen])
+    else:
         p_W = transform_points(crop.X_WV, crop.points_V(depth_r, seen))
         out[seen] = sampler(transform_points(invert(X_WO), p_W) / scale)
     return out
@@ -288,13 +330,15 @@ def chroma_agreement(albedo: np.ndarray, depth_r: np.ndarray, crop, *, sigma: fl
 
 
 def texture_agreement(sampler: TextureSampler, depth_r: np.ndarray, crop, X_WO: np.ndarray, scale: float, *,
-                      print_weight: float = 0.5) -> float:
+                      print_weight: float = 0.5, surface=None) -> float:
     """How well the texture of the surface a hypothesis shows matches the observed colour,
     ``[-1 - w, 1 + w]``: :func:`chroma_agreement` (hue) plus ``print_weight`` times
     :func:`color_agreement` (the grey-level print within groups of alike-facing pixels) of
     its :func:`albedo_image`. The hue tells the mustard bottle's front label from its back
     one, the grey print the foam brick's holes. On the 213 recorded Table I trials with a
     right refined start (alignment.md, session 6) the selection picked one in 208 with the
-    pooled print at weight 0.5, 204 at weight 1; the former per-group mean 205 at 1."""
-    albedo = albedo_image(sampler, depth_r, crop, X_WO, scale)
+    pooled print at weight 0.5, 204 at weight 1; the former per-group mean 205 at 1.
+    ``surface``: the render's :class:`~drake_twin.twin.render.SurfaceImage`, for the exact
+    texels (:func:`albedo_image`)."""
+    albedo = albedo_image(sampler, depth_r, crop, X_WO, scale, surface)
     return chroma_agreement(albedo, depth_r, crop) + print_weight * color_agreement(albedo, depth_r, crop)
