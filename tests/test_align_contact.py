@@ -8,6 +8,8 @@ faces, and area samples lie on those faces, so a right pose has residual 0 to fl
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 import trimesh
@@ -18,7 +20,7 @@ from drake_twin.sim.robot import PadGeometry
 from drake_twin.twin import TwinError, grasp_contact
 from drake_twin.twin.align import AlignConfig, AlignmentError, GraspContact, contact_residual, contact_residuals
 from drake_twin.twin.align.coarse import _contact_search
-from drake_twin.twin.align.contact import centre_between_pads, contact_turns
+from drake_twin.twin.align.contact import centre_between_pads, contact_turns, grasp_scaled
 
 FLOAT_TOL = 1e-9  # m: the face samples lie on the pad faces up to float rounding
 PAD = PadGeometry(depth=0.044, width=0.024, thickness=0.016, closing_axis_in_tool=(1.0, 0.0, 0.0))
@@ -75,6 +77,29 @@ def test_batch_matches_single_and_centring_removes_the_offset(box):
     centred = centre_between_pads(points, poses, 1.0, grasp)
     np.testing.assert_allclose(contact_residuals(points, centred, 1.0, grasp), 0.0, atol=FLOAT_TOL)
     np.testing.assert_allclose(centred[:, :3, 3], np.broadcast_to(X_WO[:3, 3], (3, 3)), atol=FLOAT_TOL)
+
+
+def test_grasp_scaled_recovers_the_scale_the_opening_measures(box):
+    """The right rotation at 0.7 x the true scale, 3 mm off along the closing axis: the
+    opening (60 mm across the 60 mm face) gives back scale 1 and the centred pose, to float
+    error, whatever the starting scale (the footprint is found again at each step); the
+    box's centre kept in the pads' plane. A quarter turn (the 40 mm side between the pads)
+    is given the scale 1.5 that would make that side 60 mm."""
+    points, grasp, X_WO = box
+    center_O = np.zeros(3)
+    shrunk = X_WO.copy()
+    shrunk[:3, 3] += 0.003 * grasp.X_WP[:3, 1]
+    for start in (0.7, 1.3):
+        X, scale = grasp_scaled(points, shrunk, start, center_O, grasp)
+        assert scale == pytest.approx(1.0, abs=1e-9)
+        np.testing.assert_allclose(X, X_WO, atol=1e-9)
+    turned = X_WO @ make_transform(rotation_from_axis_angle([0, 0, 1], np.pi / 2))
+    assert grasp_scaled(points, turned, 1.0, center_O, grasp)[1] == pytest.approx(1.5, abs=1e-9)
+    away = X_WO.copy()
+    away[:3, 3] += 0.5 * grasp.X_WP[:3, 2]  # half a metre along the approach axis: nothing between the pads
+    assert grasp_scaled(points, away, 1.0, center_O, grasp) is None
+    with pytest.raises(ValueError, match="grasp_scale_tolerance must be >= 0"):
+        AlignConfig(grasp_scale_tolerance=-0.1)
 
 
 def test_contact_turns_contain_the_consistent_ones(box):
@@ -167,3 +192,51 @@ def test_selection_penalty_spares_the_slack(box):
     # within the 5 mm slack: free; 12 mm: 5 x (12 - 5) / 60 mm
     np.testing.assert_allclose(penalty, [0.0, 0.0, 5.0 * 0.007 / 0.06], atol=1e-6)  # residuals exact to 1e-9 m
     assert not _contact_penalty(refined, points, None, AlignConfig()).any()  # no grasp: no penalty
+
+
+def test_pipeline_refines_a_short_scale_again_from_the_opening():
+    """``pipeline._grasp_scaled``: the right rotation of a brick at 0.7 x its scale (what a
+    held brick's bbox gave when the fingers hid most of it) is refined again from the scale
+    the opening gives (within 3 %, measured 0.2 %: the ICP round moves the pose, not the
+    scale; the pose within 5 mm, measured 0.9) and scores higher than the short pose (by
+    0.2; measured 0.96 vs 0.16); a pose within ``grasp_scale_tolerance`` of it is left
+    alone. The pads close on the brick's x extent (1 x 0.12 m = 120 mm)."""
+    from drake_twin.twin.align import pipeline as P
+    from drake_twin.twin.align.coarse import make_crop
+    from drake_twin.twin.align.refine import TargetCloud, auto_voxel
+    from drake_twin.twin.render import MeshRenderer
+    from test_align import observe
+
+    mesh, scale = trimesh.creation.box((1.0, 0.6, 0.45)), 0.12
+    X_WO = make_transform(rotation_from_rpy([0.3, 0.2, 0.4]), [0.0, 0.0, 0.1])
+    obs = observe(mesh, X_WO, scale, np.random.default_rng(3), noise=0.0005).validated()
+    config = dataclasses.replace(AlignConfig(), refine_rounds=1)
+    views = [P._View(make_crop(obs, obs.p_WP, config.render_size, config.crop_margin, None),
+                     make_crop(obs, obs.p_WP, config.refine_render_size, config.crop_margin, None))]
+    lo, hi = mesh.bounds
+    center_O, radius_O = (lo + hi) / 2, float(np.linalg.norm(hi - lo) / 2)
+    extent_x = float(np.ptp(mesh.vertices[:, 0]))
+    # pad frame: closing axis (y) along the block's x, approach (z) along its z, at its box centre
+    R_OP = np.array([[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+    X_WP = X_WO @ make_transform(R_OP, scale * center_O)
+    grasp = GraspContact(X_WP, scale * extent_x, (0.024, 0.016, 0.044))
+    points_O = surface_samples_of(mesh)
+    renderer, target = MeshRenderer(mesh), TargetCloud(obs.p_WP)
+    voxel = auto_voxel(obs.p_WP, config)
+    c_W = X_WO[:3, :3] @ (scale * center_O) + X_WO[:3, 3]
+    short = X_WO.copy()
+    short[:3, 3] = c_W - X_WO[:3, :3] @ (0.7 * scale * center_O)
+    short_score = P._judge(renderer, views, short, 0.7 * scale, radius_O, config)
+    found = P._grasp_scaled(renderer, views, target, [(short, 0.7 * scale, short_score)], points_O, center_O, grasp,
+                            radius_O, voxel, config, np.random.default_rng(0), None)
+    assert len(found) == 1
+    X, s, score = found[0]
+    assert s == pytest.approx(scale, rel=0.03) and score > short_score + 0.2, (s, score, short_score)
+    assert np.linalg.norm(X[:3, 3] - X_WO[:3, 3]) < 0.005
+    assert P._grasp_scaled(renderer, views, target, [(X_WO, 0.95 * scale, 1.0)], points_O, center_O, grasp,
+                           radius_O, voxel, config, np.random.default_rng(0), None) == []
+
+
+def surface_samples_of(mesh) -> np.ndarray:
+    """20k area samples of ``mesh`` (its frame), seeded."""
+    return np.asarray(trimesh.sample.sample_surface(mesh, 20000, seed=0)[0])

@@ -27,7 +27,8 @@ import numpy as np
 from drake_twin.geometry import invert, rotation_from_axis_angle
 from drake_twin.twin.align.types import AlignmentError
 
-__all__ = ["GraspContact", "contact_residual", "contact_residuals", "centre_between_pads", "contact_turns"]
+__all__ = ["GraspContact", "contact_residual", "contact_residuals", "centre_between_pads", "contact_turns",
+           "grasp_scaled"]
 
 
 @dataclass(frozen=True)
@@ -112,6 +113,31 @@ def centre_between_pads(points_O: np.ndarray, X_WO: np.ndarray, scale, grasp: Gr
     shift = np.where(any_inside, -(lo + hi) / 2, 0.0)
     X_WO[:, :3, 3] += shift[:, None] * grasp.X_WP[:3, 1][None]
     return X_WO
+
+
+def grasp_scaled(points_O: np.ndarray, X_WO: np.ndarray, scale: float, center_O: np.ndarray, grasp: GraspContact,
+                 *, iterations: int = 4) -> tuple[np.ndarray, float] | None:
+    """The pose's rotation at the scale the grasp measures: the scale at which the model's
+    footprint extent along the closing axis equals the opening, the object's box centre
+    ``center_O`` (unit-scale model frame) kept and the footprint centred between the pads
+    (:func:`centre_between_pads`). The footprint depends on the scale, so it is found by
+    ``iterations`` fixed-point steps. ``(X_WO, scale)``, or ``None`` when nothing of the
+    model lies between the pads. What the opening says of a held object's size does not
+    depend on how much of it the fingers hide: on Table I's held foam brick the opening's
+    scale at the true pose is 1.00-1.08 of the truth (the generated mesh's smoothed edges
+    fall short of the pads), the bounding-box scale of the seen part 0.68-1.12."""
+    X = np.asarray(X_WO, dtype=float).copy()
+    points_O, center_O = np.asarray(points_O, dtype=float), np.asarray(center_O, dtype=float)
+    c_W = X[:3, :3] @ (scale * center_O) + X[:3, 3]
+    for _ in range(iterations):
+        lo, hi, any_inside = _extremes(_pad_coordinates(points_O, X[None], np.array([scale]), grasp), grasp)
+        if not any_inside[0] or not hi[0] > lo[0]:
+            return None
+        scale = grasp.width * scale / float(hi[0] - lo[0])
+        X[:3, 3] = c_W - X[:3, :3] @ (scale * center_O)
+        X = centre_between_pads(points_O, X, scale, grasp)[0]
+        c_W = X[:3, :3] @ (scale * center_O) + X[:3, 3]
+    return X, float(scale)
 
 
 def contact_turns(X_WO: np.ndarray, center_O: np.ndarray, scale: float, grasp: GraspContact, steps: int) -> np.ndarray:

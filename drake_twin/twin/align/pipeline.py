@@ -23,7 +23,7 @@ import numpy as np
 import trimesh
 
 from drake_twin.geometry import invert, make_transform, transform_points
-from drake_twin.twin.align.contact import GraspContact, contact_residuals
+from drake_twin.twin.align.contact import GraspContact, contact_residuals, grasp_scaled
 from drake_twin.twin.align.coarse import (CropView, coarse_search, crop_points, make_crop, occluded_pixels,
                                          score_depth)
 from drake_twin.twin.align.prefilter import surface_samples
@@ -243,6 +243,29 @@ def _axis_spins(renderer: MeshRenderer, views: list, target: TargetCloud, refine
     return found
 
 
+def _grasp_scaled(renderer: MeshRenderer, views: list, target: TargetCloud, refined: list, points_O: np.ndarray,
+                  center_O: np.ndarray, grasp: GraspContact, radius_O: float, voxel: float, config: AlignConfig,
+                  rng: np.random.Generator, sampler) -> list:
+    """Refined poses ``(X_WO, scale, score)`` from the ``refine_keep`` best of ``refined``
+    rescaled to the scale the gripper opening gives their rotation
+    (:func:`~drake_twin.twin.align.contact.grasp_scaled`), for those whose scale differs
+    from it by more than ``grasp_scale_tolerance``: one ICP round (``config`` has one) from
+    there. A held brick's bbox scale from the little the fingers leave in view can be 30 %
+    short, and every hypothesis inherits it; ICP does not change the scale."""
+    found = []
+    for X_WO, scale, _ in sorted(refined, key=lambda r: -r[2])[: config.refine_keep]:
+        rescaled = grasp_scaled(points_O, X_WO, scale, center_O, grasp)
+        if rescaled is None or abs(rescaled[1] / scale - 1.0) <= config.grasp_scale_tolerance:
+            continue
+        try:
+            X, s, _ = _refine(renderer, views, target, *rescaled, radius_O, voxel, config, rng, ransac=False)
+        except AlignmentError:
+            continue
+        _LOG.debug("grasp scale: %.4f -> %.4f (refined %.4f)", scale, rescaled[1], s)
+        found.append((X, s, _judge(renderer, views, X, s, radius_O, config, sampler)))
+    return found
+
+
 def _polish(renderer: MeshRenderer, views, target, X_WO: np.ndarray, scale: float, score: float,
             radius_O: float, voxel: float, config: AlignConfig, rng: np.random.Generator, sampler,
             points_O: np.ndarray | None, grasp: GraspContact | None) -> tuple[np.ndarray, float]:
@@ -282,7 +305,8 @@ def align_two_stage(mesh: trimesh.Trimesh, observation: Observation, config: Ali
         (:class:`~drake_twin.twin.align.contact.GraspContact`): with ``config.contact_turns``
         contact-consistent turns of the best coarse hypotheses are rendered too, with
         ``config.contact_weight`` the selection prefers poses that touch both pads (both
-        off by default).
+        off by default); with ``config.grasp_scale_tolerance`` (on) the best first-round
+        poses whose scale disagrees with the opening's are refined again from that scale.
     more_views : further observations of the object after known motions of it
         (:class:`~drake_twin.twin.align.types.MovedView`: a held object after the wrist
         turned). The coarse stage searches the first view; every refinement registers the
@@ -370,6 +394,9 @@ def align_two_stage(mesh: trimesh.Trimesh, observation: Observation, config: Ali
             failures.append(str(exc))
             continue
         refined.append((X, s, _judge(renderer, views, X, s, radius_O, config, sampler)))
+    if grasp is not None and config.grasp_scale_tolerance > 0:
+        refined += _grasp_scaled(renderer, views, target, refined, contact_points, center_O, grasp, radius_O, voxel,
+                                 first_round, rng, sampler)
     if config.refine_rounds > 1:
         more_rounds = dataclasses.replace(config, refine_rounds=config.refine_rounds - 1)
         penalty = _contact_penalty(refined, contact_points, grasp, config)

@@ -100,6 +100,11 @@ class AlignConfig:
     contact_tolerance: float = 0.15
     contact_weight: float = 0.0                # selection: - w (pad-contact residual - slack) / opening (5: opt-in)
     contact_slack: float = 0.005               # m of pad-contact residual not penalised (generated-mesh error)
+    # held objects: each of the refine_keep best first-round poses whose scale differs from the one
+    # the gripper opening gives its rotation (contact.grasp_scaled) by more than this fraction is
+    # also refined from that scale (the fingers hide most of a held brick: its seen part's bbox scale
+    # was 0.68 of the truth in a Table I trial); 0 = off
+    grasp_scale_tolerance: float = 0.12
     # refinement's last search (spin.py): the axis_spin_top_k best refined poses (one per pose family)
     # turned in 360/axis_spin_steps deg steps about each near-symmetry axis of the mesh (a mug's body
     # axis: a 45 deg turn keeps the samples' distance quantile within axis_spin_tolerance x the sampling's
@@ -153,6 +158,8 @@ class AlignConfig:
                              f"and contact_slack must be >= 0, got {self.contact_turns}, {self.contact_render_k}, "
                              f"{self.contact_local_top_k}, {self.contact_tolerance}, {self.contact_weight}, "
                              f"{self.contact_slack}")
+        if self.grasp_scale_tolerance < 0:
+            raise ValueError(f"grasp_scale_tolerance must be >= 0 (0 = off), got {self.grasp_scale_tolerance}")
         if self.axis_spin_steps == 1 or min(self.axis_spin_steps, self.axis_spin_top_k, self.axis_spin_keep) < 0 \
                 or self.axis_spin_tolerance < 1.0:
             raise ValueError(f"axis_spin_steps must be 0 (off) or >= 2 turns, axis_spin_top_k and axis_spin_keep "
