@@ -97,7 +97,7 @@ def _selection_score(renderer: MeshRenderer, crop, X_WO: np.ndarray, scale: floa
     """Visibility-aware re-rendered score of a refined pose (:func:`view_score`) plus, for a
     textured mesh, the weighted colour agreement: of the texture at the shown surface with
     ``sampler`` (:func:`texture_agreement`), else of the lit render (:func:`color_agreement`)."""
-    _, depth = _model_partial(renderer, crop, X_WO, scale, radius_O)
+    depth = renderer.render_depth(**_camera_of(crop, X_WO, scale, radius_O))  # the image only, not its cloud
     score = view_score(depth, crop, config)
     if sampler is not None and config.selection_color_weight > 0 and np.isfinite(score):
         # the ray-cast image's triangles give the exact texels (the depth render's own, remembered)
@@ -201,8 +201,9 @@ def _refine(renderer: MeshRenderer, views, p_WP, X_WO: np.ndarray, scale: float,
                 continue  # a registration outlier that puts the object behind the camera: nothing to render
             if np.linalg.norm(X_candidate[:3, 3] - p_WP.mean(axis=0)) > 10 * scale * radius_O:
                 continue  # an outlier that moves the object several sizes away from what was seen
-            candidate_score = _mean([score_depth(_model_partial(renderer, v.crop_hi, v.pose(X_candidate), scale,
-                                                                radius_O)[1], v.crop_hi, config) for v in views])
+            candidate_score = _mean([score_depth(renderer.render_depth(**_camera_of(v.crop_hi, v.pose(X_candidate),
+                                                                                   scale, radius_O)), v.crop_hi, config)
+                                     for v in views])
             if candidate_score > best_score:
                 best_score, X_best = candidate_score, X_candidate
         X_WO = X_best
