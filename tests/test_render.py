@@ -12,7 +12,7 @@ import pytest
 import trimesh
 
 from drake_twin.errors import DrakeTwinError
-from drake_twin.geometry import CameraIntrinsics, invert, look_at
+from drake_twin.geometry import CameraIntrinsics, look_at
 from drake_twin.twin.render import DEPTH_ENGINES, MeshRenderer
 
 COARSE = CameraIntrinsics(160, 120, 150.0, 150.0, 79.5, 59.5)
@@ -103,7 +103,7 @@ def test_depth_engines_are_checked(mug):
     with pytest.raises(DrakeTwinError, match=r"unknown depth_engine 'gl'.*'raycast', 'vtk'"):
         MeshRenderer(mug, depth_engine="gl")
     with pytest.raises(DrakeTwinError, match="needs depth_engine='raycast'"):
-        MeshRenderer(mug, depth_engine="vtk").render_surface(invert(np.eye(4)), FINE)
+        MeshRenderer(mug, depth_engine="vtk").render_surface(np.eye(4), FINE)
 
 
 def test_a_view_that_misses_the_mesh_is_empty(mug):

@@ -97,19 +97,18 @@ def _selection_score(renderer: MeshRenderer, crop, X_WO: np.ndarray, scale: floa
     """Visibility-aware re-rendered score of a refined pose (:func:`view_score`) plus, for a
     textured mesh, the weighted colour agreement: of the texture at the shown surface with
     ``sampler`` (:func:`texture_agreement`), else of the lit render (:func:`color_agreement`)."""
-    depth = renderer.render_depth(**_camera_of(crop, X_WO, scale, radius_O))  # the image only, not its cloud
+    camera = _camera_of(crop, X_WO, scale, radius_O)
+    # the ray-cast image's triangles give the exact texels of a textured mesh (texture_agreement)
+    surface = renderer.render_surface(**camera) if (sampler is not None and config.selection_color_weight > 0
+                                                    and renderer.depth_engine == "raycast") else None
+    depth = surface.depth if surface is not None else renderer.render_depth(**camera)
     score = view_score(depth, crop, config)
     if sampler is not None and config.selection_color_weight > 0 and np.isfinite(score):
-        # the ray-cast image's triangles give the exact texels (the depth render's own, remembered)
-        surface = renderer.render_surface(**_camera_of(crop, X_WO, scale, radius_O)) \
-            if renderer.depth_engine == "raycast" else None
         agreement = texture_agreement(sampler, depth, crop, X_WO, scale, print_weight=config.selection_print_weight,
                                       surface=surface)
         return float(score + config.selection_color_weight * agreement)
     if renderer.textured and config.selection_color_weight > 0 and np.isfinite(score):
-        z = float((invert(crop.X_WV) @ X_WO)[2, 3])
-        color = renderer.render_color(invert(invert(crop.X_WV) @ X_WO), crop.intrinsics, scale=scale,
-                                      near=max(1e-3, z - 3 * scale * radius_O), far=z + 3 * scale * radius_O)
+        color = renderer.render_color(**camera)
         score += config.selection_color_weight * color_agreement(color, depth, crop)
     return float(score)
 
