@@ -111,3 +111,22 @@ def test_a_view_that_misses_the_mesh_is_empty(mug):
     X_OC = look_at([0.0, -3.0, 0.0], [0.0, -6.0, 0.0])
     surface = MeshRenderer(mug).render_surface(X_OC, COARSE, scale=0.12)
     assert np.all(np.isnan(surface.depth)) and np.all(surface.face == -1)
+
+
+def test_a_remembered_depth_gives_the_same_surface(mug):
+    """A depth render's triangles are filled only when asked for (``SurfaceImage`` keeps the
+    cast's hits): the surface of an image rendered for its depth first, then asked for
+    again, is bit-equal to a fresh renderer's, and the remembered image is not re-cast."""
+    X_OC = look_at([0.35, 0.3, -0.2], [0.0, 0.0, 0.0])
+    fresh = MeshRenderer(mug).render_surface(X_OC, FINE, scale=0.12)
+    renderer = MeshRenderer(mug)
+    depth = renderer.render_depth(X_OC, FINE, scale=0.12)
+    casts = []
+    cast = renderer._raycast.render
+    renderer._raycast.render = lambda *a, **k: casts.append(1) or cast(*a, **k)
+    later = renderer.render_surface(X_OC, FINE, scale=0.12)
+    assert casts == []
+    np.testing.assert_array_equal(depth, fresh.depth)
+    for a, b in ((later.depth, fresh.depth), (later.face, fresh.face), (later.bary, fresh.bary)):
+        np.testing.assert_array_equal(a, b)
+    assert (later.face >= 0).sum() > 2000

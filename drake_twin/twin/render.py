@@ -42,7 +42,6 @@ import collections
 import logging
 import pathlib
 import tempfile
-from dataclasses import dataclass
 
 import numpy as np
 import trimesh
@@ -107,16 +106,43 @@ class _Scene:
         self.world_id = scene_graph.world_frame_id()
 
 
-@dataclass(frozen=True)
 class SurfaceImage:
     """What each pixel of a ray-cast image shows: ``depth (H, W)`` float32 metres (NaN:
     nothing), the mesh triangle ``face (H, W)`` int32 (-1: none) and the hit's barycentric
     coordinates ``bary (H, W, 2)`` float32 ``(b1, b2)`` in it: the point is
-    ``(1 - b1 - b2) v0 + b1 v1 + b2 v2`` of the face's vertices ``(v0, v1, v2)``."""
+    ``(1 - b1 - b2) v0 + b1 v1 + b2 v2`` of the face's vertices ``(v0, v1, v2)``.
 
-    depth: np.ndarray
-    face: np.ndarray
-    bary: np.ndarray
+    A ray-cast image fills ``face`` and ``bary`` from its hits on first access: most of an
+    alignment's ~400 renders are used for their depth only, and the two full-size images
+    cost more than the depth itself (at 320x240 ~0.5 ms of allocation and copies on this
+    2-core machine; 85 of ~440 renders of a textured mug are asked for their surface)."""
+
+    __slots__ = ("depth", "_face", "_bary", "_hits")
+
+    def __init__(self, depth: np.ndarray, face: np.ndarray | None, bary: np.ndarray | None, *, hits=None):
+        self.depth, self._face, self._bary = depth, face, bary
+        self._hits = hits  # (window, seen, primitive ids, uvs) of a ray cast: face and bary built from it
+
+    def _fill(self) -> None:
+        (v0, v1, u0, u1), seen, ids, uvs = self._hits
+        shape = self.depth.shape
+        self._face = np.full(shape, -1, dtype=np.int32)
+        self._bary = np.zeros(shape + (2,), dtype=np.float32)
+        self._face[v0:v1, u0:u1] = np.where(seen, ids.astype(np.int32), -1).reshape(v1 - v0, u1 - u0)
+        self._bary[v0:v1, u0:u1] = np.where(seen[:, None], uvs, 0.0).reshape(v1 - v0, u1 - u0, 2)
+        self._hits = None
+
+    @property
+    def face(self) -> np.ndarray:
+        if self._face is None:
+            self._fill()
+        return self._face
+
+    @property
+    def bary(self) -> np.ndarray:
+        if self._bary is None:
+            self._fill()
+        return self._bary
 
     def copy(self) -> "SurfaceImage":
         return SurfaceImage(self.depth.copy(), self.face.copy(), self.bary.copy())
@@ -171,11 +197,9 @@ class _RaycastDepth:
         R_OC, p_OC = X_OC[:3, :3], X_OC[:3, 3]
         shape = (intrinsics.height, intrinsics.width)
         depth = np.full(shape, np.nan, dtype=np.float32)
-        face = np.full(shape, -1, dtype=np.int32)
-        bary = np.zeros(shape + (2,), dtype=np.float32)
         v0, v1, u0, u1 = self._window(R_OC, p_OC, intrinsics, near)
         if v1 <= v0 or u1 <= u0:
-            return SurfaceImage(depth, face, bary)
+            return SurfaceImage(depth, np.full(shape, -1, dtype=np.int32), np.zeros(shape + (2,), dtype=np.float32))
         x_C, y_C = self._directions_C(intrinsics)
         # d_O = R_OC (x, y, 1): broadcast over the window's columns and rows (no BLAS product)
         d_O = ((y_C[v0:v1, None] * R_OC[:, 1] + R_OC[:, 2])[:, None, :]
@@ -187,11 +211,9 @@ class _RaycastDepth:
         z = near + hits["t_hit"].numpy().astype(float)  # directions have unit camera z: the hit distance is depth
         seen = z < far
         z[~seen] = np.nan
-        window = (slice(v0, v1), slice(u0, u1))
-        depth[window] = z.reshape(v1 - v0, u1 - u0)
-        face[window] = np.where(seen, hits["primitive_ids"].numpy().astype(np.int32), -1).reshape(v1 - v0, u1 - u0)
-        bary[window] = np.where(seen[:, None], hits["primitive_uvs"].numpy(), 0.0).reshape(v1 - v0, u1 - u0, 2)
-        return SurfaceImage(depth, face, bary)
+        depth[v0:v1, u0:u1] = z.reshape(v1 - v0, u1 - u0)
+        return SurfaceImage(depth, None, None,
+                            hits=((v0, v1, u0, u1), seen, hits["primitive_ids"].numpy(), hits["primitive_uvs"].numpy()))
 
 
 class MeshRenderer:
@@ -313,8 +335,11 @@ class MeshRenderer:
             self._recent_depth.move_to_end(key)
             return self._recent_depth[key]
         if self._raycast is not None:
-            image = self._raycast.render(self._unit_pose(X_OC, scale).GetAsMatrix4(), intrinsics, near / scale,
-                                         far / scale)
+            if not scale > 0:
+                raise DrakeTwinError(f"MeshRenderer: scale must be positive, got {scale}")
+            X_unit = X_OC.copy()  # the matrix _unit_pose's RigidTransform holds, without building one
+            X_unit[:3, 3] /= scale
+            image = self._raycast.render(X_unit, intrinsics, near / scale, far / scale)
             image.depth[:] *= np.float32(scale)
         else:
             camera = self._camera(intrinsics, near / scale, far / scale, "depth")
