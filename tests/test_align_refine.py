@@ -171,3 +171,17 @@ def test_registration_gives_one_result_per_seed():
     # RANSAC start) recovers the turn within 3 degrees (a brick's view, 1 mm noise)
     errors = [np.degrees(np.arccos(np.clip((np.trace(T[:3, :3].T @ R) - 1) / 2, -1, 1))) for T in runs[0]]
     assert min(errors) < 3.0
+
+
+def test_icp_does_not_read_the_source_normals():
+    """ICP-only registrations and the evaluation skip the source's normals (point-to-plane
+    ICP uses the target's): the same poses and errors bit for bit as with them."""
+    from drake_twin.twin.align import refine
+
+    source, target, _ = _brick_views()
+    plain = refine.TargetCloud(target)
+    without = refine.register(source, plain, AlignConfig(), np.random.default_rng(0), voxel=0.003, use_ransac=False)
+    src = refine._cloud(source, 0.003)
+    assert src.has_normals() and not refine._cloud(source, 0.003, normals=False).has_normals()
+    with_normals = refine._icp(src, plain.cloud(0.003), np.eye(4), 0.006, AlignConfig())
+    assert np.array_equal(without[0].T_W, with_normals.T_W) and without[0].rmse == with_normals.rmse

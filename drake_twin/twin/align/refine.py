@@ -80,12 +80,15 @@ def _one_thread():
         o3d.utility.set_max_threads(before)
 
 
-def _cloud(p: np.ndarray, voxel: float):
+def _cloud(p: np.ndarray, voxel: float, *, normals: bool = True):
+    """``p`` downsampled to ``voxel``, with normals (the ICP target's and FPFH's need them;
+    point-to-plane ICP and the evaluation do not read the source's)."""
     import open3d as o3d
 
     pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(p, dtype=float)))
     pcd = pcd.voxel_down_sample(voxel)
-    pcd.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=2.5 * voxel, max_nn=30))
+    if normals:
+        pcd.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=2.5 * voxel, max_nn=30))
     return pcd
 
 
@@ -143,7 +146,7 @@ def register(p_source: np.ndarray, p_target, config: AlignConfig, rng: np.random
 
     reg = o3d.pipelines.registration
     prepared = TargetCloud.of(p_target)
-    source, target = _cloud(p_source, voxel), prepared.cloud(voxel)
+    source, target = _cloud(p_source, voxel, normals=use_ransac), prepared.cloud(voxel)  # FPFH needs them
     threshold = config.icp_threshold if config.icp_threshold is not None else 2.0 * voxel
     starts = [np.eye(4)] if include_identity else []
     if use_ransac and len(source.points) >= 10 and len(target.points) >= 10:
@@ -164,7 +167,7 @@ def evaluate(p_source: np.ndarray, p_target, threshold: float, voxel: float) -> 
     """``(rmse, fitness)`` of ``p_source`` against ``p_target`` (array or :class:`TargetCloud`) as they lie."""
     import open3d as o3d
 
-    source, target = _cloud(p_source, voxel), TargetCloud.of(p_target).cloud(voxel)
+    source, target = _cloud(p_source, voxel, normals=False), TargetCloud.of(p_target).cloud(voxel)
     with _one_thread():
         result = o3d.pipelines.registration.evaluate_registration(source, target, threshold, np.eye(4))
     return float(result.inlier_rmse), float(result.fitness)
