@@ -165,8 +165,10 @@ def color_agreement(color_r: np.ndarray, depth_r: np.ndarray, crop, *, bins: flo
     keep &= count[groups] >= 10  # a handful of pixels has no meaningful mean
     if np.count_nonzero(keep) < min_pixels:
         return 0.0
-    a = np.asarray(color_r, dtype=float)[both][keep].mean(axis=1)
-    b = np.asarray(crop.color, dtype=float)[both][keep].mean(axis=1)
+    # the pixels first, then float (converting the whole image first: 1.77 against 1.38 ms for the two
+    # lines at 320x240 with a 6400-pixel object)
+    a = np.asarray(color_r)[both][keep].astype(float).mean(axis=1)
+    b = np.asarray(crop.color)[both][keep].astype(float).mean(axis=1)
     label = groups[keep]
     members = np.bincount(label, minlength=len(count)).astype(float)
     n = np.maximum(members, 1.0)  # 1: a group left out, never indexed
@@ -320,7 +322,7 @@ def chroma_agreement(albedo: np.ndarray, depth_r: np.ndarray, crop, *, sigma: fl
         return 0.0
     values = []
     for image in (np.nan_to_num(np.asarray(albedo, dtype=np.float32)[window]),
-                  np.asarray(crop.color, dtype=np.float32)[window]):
+                  np.asarray(crop.color)[window].astype(np.float32)):
         image = _masked_blur(image, both, sigma)[inner]
         chroma = image[:, :2] / np.maximum(image.sum(axis=1, keepdims=True), 1.0)
         values.append(chroma - chroma.mean(axis=0))
