@@ -147,4 +147,39 @@ def test_bad_axis_spin_settings_are_clear_errors():
         AlignConfig(axis_spin_steps=1)
     with pytest.raises(ValueError, match="axis_spin_tolerance >= 1"):
         AlignConfig(axis_spin_tolerance=0.5)
+    with pytest.raises(ValueError, match="axis_spin_screen_iterations >= 1"):
+        AlignConfig(axis_spin_screen_iterations=0)
+    with pytest.raises(ValueError, match="axis_spin_screen >= 0"):
+        AlignConfig(axis_spin_screen=-1)
     assert dataclasses.replace(AlignConfig(), axis_spin_steps=0).axis_spin_steps == 0
+
+
+def test_the_screen_ranks_turns_by_their_refined_score():
+    """``pipeline._screen_turns``: turns of the synthetic mug about its body axis (handle in
+    view) come back unchanged — the cheap refinement only ranks them — with the two 15
+    degrees either side of the truth first: their cheap ICP brings them within ~2 degrees
+    (measured 2.1 / 0.7; coarse-crop scores after it 0.93, the 90 / 180 degree turns 0.76 / 0.73)."""
+    from drake_twin.twin.align import pipeline as P
+    from drake_twin.twin.align.coarse import make_crop
+    from drake_twin.twin.align.refine import TargetCloud, auto_voxel
+    from drake_twin.twin.render import MeshRenderer
+    from test_align import observe as observe_depth
+
+    mesh, scale = mug(), 0.12
+    X_WO = make_transform(rotation_from_rpy([0.0, 0.0, 0.9]), [0.0, 0.0, scale * HEIGHT / 2])
+    obs = observe_depth(mesh, X_WO, scale, np.random.default_rng(4)).validated()
+    config = AlignConfig()
+    views = [P._View(make_crop(obs, obs.p_WP, config.render_size, config.crop_margin, None),
+                     make_crop(obs, obs.p_WP, config.refine_render_size, config.crop_margin, None))]
+    lo, hi = mesh.bounds
+    radius_O = float(np.linalg.norm(hi - lo) / 2)
+    (axis,), _ = _axes_of(mesh)
+    angles = np.radians([90.0, 180.0, 15.0, 270.0, -15.0])
+    turns = [(spin_about(X_WO, scale, axis, a), scale) for a in angles]
+    ranked = P._screen_turns(MeshRenderer(mesh), views, TargetCloud(obs.p_WP), turns, radius_O,
+                             auto_voxel(obs.p_WP, config), config, np.random.default_rng(0), None)
+    assert len(ranked) == len(turns)
+    order = [next(k for k, (X, _) in enumerate(turns) if np.array_equal(X, X_r)) for X_r, _ in ranked]
+    assert sorted(order) == list(range(len(turns)))  # every turn back, unchanged
+    assert set(order[:2]) == {2, 4}, np.degrees(angles[order])  # the near ones lead
+    assert all(s == scale for _, s in ranked)

@@ -215,7 +215,8 @@ def _axis_spins(renderer: MeshRenderer, views: list, target: TargetCloud, refine
     of ``refined`` about the mesh's near-symmetry ``axes`` (:mod:`~drake_twin.twin.align.spin`):
     the ``axis_spin_keep`` best turns by the selection score in the ``views``' coarse crops
     (a quarter of the full resolution's pixels: a textured mug's score ~18 instead of ~38 ms
-    on the busy 2-core machine, session 8), each ICP-refined (the turn
+    on the busy 2-core machine, session 8) — with ``axis_spin_screen``, the best of that many
+    after a cheap refinement (:func:`_screen_turns`) — each ICP-refined (the turn
     puts a hidden handle where it may be; ICP fits what of it shows) and scored again. One
     spin per family: a pose whose axis line lies where an already-spun pose's does (same
     sense within 10 degrees, within a tenth of the radius) is a turn of it; its upside-down
@@ -233,14 +234,41 @@ def _axis_spins(renderer: MeshRenderer, views: list, target: TargetCloud, refine
                 continue
             lines.append((direction, point))
             turns = spin_search(lambda X: _judge(renderer, views, X, scale, radius_O, config, sampler, coarse=True),
-                                X_WO, scale, axis, config.axis_spin_steps, config.axis_spin_keep)
-            for X, _ in turns:
+                                X_WO, scale, axis, config.axis_spin_steps,
+                                max(config.axis_spin_keep, config.axis_spin_screen))
+            turns = [(X, scale) for X, _ in turns]
+            if config.axis_spin_screen > config.axis_spin_keep:
+                turns = _screen_turns(renderer, views, target, turns, radius_O, voxel, config, rng, sampler)
+            for X, s in turns[: config.axis_spin_keep]:
                 try:
-                    X, s, _ = _refine(renderer, views, target, X, scale, radius_O, voxel, one_round, rng, ransac=False)
+                    X, s, _ = _refine(renderer, views, target, X, s, radius_O, voxel, one_round, rng, ransac=False)
                 except AlignmentError:
                     continue
                 found.append((X, s, _judge(renderer, views, X, s, radius_O, config, sampler)))
     return found
+
+
+def _screen_turns(renderer: MeshRenderer, views: list, target: TargetCloud, turns: list, radius_O: float,
+                  voxel: float, config: AlignConfig, rng: np.random.Generator, sampler) -> list:
+    """``turns`` ``[(X_WO, scale)]`` of a spin, best first by the selection score (coarse
+    crops) each has after a cheap refinement — one bbox-scale + ICP round in the ``views``'
+    coarse crops, ``axis_spin_screen_iterations`` ICP iterations. The turns are returned as
+    they were: the refinement only ranks them. A 15-degree turn puts a mug's handle up to
+    7.5 degrees (8 mm) off the one in view, and its unrefined score then says little: on
+    Table I's mugs the turn that refines to the truth ranked 5th-8th of the 8 best (free 4 /
+    18, held 0: 1.35 / 1.27 / 1.35 against 1.54-1.80). Refining the fully refined starts
+    from the cheap poses instead lost two held mugs (11, 12) that the turns themselves keep."""
+    coarse_views = [_View(v.crop, v.crop, v.X_moved) for v in views]
+    cheap = dataclasses.replace(config, refine_rounds=1, icp_iterations=config.axis_spin_screen_iterations)
+    screened = []
+    for X_WO, scale in turns:
+        try:
+            X, s, _ = _refine(renderer, coarse_views, target, X_WO, scale, radius_O, voxel, cheap, rng, ransac=False)
+        except AlignmentError:
+            continue
+        screened.append((_judge(renderer, views, X, s, radius_O, config, sampler, coarse=True), X_WO, scale))
+    screened.sort(key=lambda r: -r[0])
+    return [(X, s) for _, X, s in screened]
 
 
 def _grasp_scaled(renderer: MeshRenderer, views: list, target: TargetCloud, refined: list, points_O: np.ndarray,

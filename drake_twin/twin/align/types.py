@@ -113,6 +113,12 @@ class AlignConfig:
     axis_spin_top_k: int = 2
     axis_spin_tolerance: float = 2.0           # measured: mug, cup, soup can body axes 1.06-1.20; every other box axis of Table I's objects >= 3.58
     axis_spin_keep: int = 3                    # best turns of each spin (local maxima of the score) ICP-refined
+    # ... the axis_spin_screen best turns (local maxima) first get a cheap ICP (coarse crop,
+    # axis_spin_screen_iterations iterations) and are judged again; the axis_spin_keep best of them are
+    # refined. An unrefined 15-deg turn's score ranks the right one 5th-8th of 8 on Table I's mugs
+    # (free 4 / 18, held 0), its refined copy first. <= axis_spin_keep: no screen
+    axis_spin_screen: int = 8
+    axis_spin_screen_iterations: int = 5
     # the selected pose's last refinement (pipeline._polish): polish_rounds more bbox-scale + ICP
     # rounds from it at polish_voxel x the registration voxel, kept unless the selection score drops
     # (held banana MSSD 0.134 -> 0.083 of the diameter, wooden box 0.129 -> 0.072; 2 rounds: 0.039 /
@@ -160,11 +166,14 @@ class AlignConfig:
                              f"{self.contact_slack}")
         if self.grasp_scale_tolerance < 0:
             raise ValueError(f"grasp_scale_tolerance must be >= 0 (0 = off), got {self.grasp_scale_tolerance}")
-        if self.axis_spin_steps == 1 or min(self.axis_spin_steps, self.axis_spin_top_k, self.axis_spin_keep) < 0 \
+        if self.axis_spin_steps == 1 or min(self.axis_spin_steps, self.axis_spin_top_k, self.axis_spin_keep,
+                                            self.axis_spin_screen) < 0 or self.axis_spin_screen_iterations < 1 \
                 or self.axis_spin_tolerance < 1.0:
-            raise ValueError(f"axis_spin_steps must be 0 (off) or >= 2 turns, axis_spin_top_k and axis_spin_keep "
-                             f">= 0, axis_spin_tolerance >= 1 (1 = a perfect symmetry), got {self.axis_spin_steps}, "
-                             f"{self.axis_spin_top_k}, {self.axis_spin_keep}, {self.axis_spin_tolerance}")
+            raise ValueError(f"axis_spin_steps must be 0 (off) or >= 2 turns, axis_spin_top_k, axis_spin_keep and "
+                             f"axis_spin_screen >= 0, axis_spin_screen_iterations >= 1, axis_spin_tolerance >= 1 "
+                             f"(1 = a perfect symmetry), got {self.axis_spin_steps}, {self.axis_spin_top_k}, "
+                             f"{self.axis_spin_keep}, {self.axis_spin_screen}, {self.axis_spin_screen_iterations}, "
+                             f"{self.axis_spin_tolerance}")
         if self.principal_axis_spins < 0 or self.principal_axis_elongation < 1.0:
             raise ValueError(f"principal_axis_spins must be >= 0 (0 = off) and principal_axis_elongation >= 1, got "
                              f"{self.principal_axis_spins}, {self.principal_axis_elongation}")
