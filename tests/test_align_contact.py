@@ -15,12 +15,12 @@ import pytest
 import trimesh
 
 from drake_twin.episode import RobotState
-from drake_twin.geometry import make_transform, rotation_from_axis_angle, rotation_from_rpy
+from drake_twin.geometry import invert, make_transform, rotation_from_axis_angle, rotation_from_rpy
 from drake_twin.sim.robot import PadGeometry
 from drake_twin.twin import TwinError, grasp_contact
 from drake_twin.twin.align import AlignConfig, AlignmentError, GraspContact, contact_residual, contact_residuals
 from drake_twin.twin.align.coarse import _contact_search
-from drake_twin.twin.align.contact import centre_between_pads, contact_turns, grasp_scaled
+from drake_twin.twin.align.contact import centre_between_pads, contact_turns, grasp_scaled, grasp_scaled_many
 
 FLOAT_TOL = 1e-9  # m: the face samples lie on the pad faces up to float rounding
 PAD = PadGeometry(depth=0.044, width=0.024, thickness=0.016, closing_axis_in_tool=(1.0, 0.0, 0.0))
@@ -100,6 +100,26 @@ def test_grasp_scaled_recovers_the_scale_the_opening_measures(box):
     assert grasp_scaled(points, away, 1.0, center_O, grasp) is None
     with pytest.raises(ValueError, match="grasp_scale_tolerance must be >= 0"):
         AlignConfig(grasp_scale_tolerance=-0.1)
+
+
+def test_grasp_scaled_many_is_grasp_scaled_per_pose(box):
+    """The batch version (the coarse stage's whole grid at once) gives each pose what
+    :func:`grasp_scaled` gives it (to rounding: measured bit-equal), and a pose with
+    nothing between the pads back unchanged with ``ok`` False."""
+    points, grasp, X_WO = box
+    rng = np.random.default_rng(1)
+    poses = [X_WO @ make_transform(rotation_from_rpy(rng.normal(0.0, 0.4, 3)), rng.normal(0.0, 0.004, 3))
+             for _ in range(8)]
+    away = X_WO.copy()
+    away[:3, 3] += 0.5 * grasp.X_WP[:3, 2]
+    poses.append(away)
+    X, s, ok = grasp_scaled_many(points, np.stack(poses), 0.8, np.zeros(3), grasp)
+    assert ok.tolist() == [True] * 8 + [False]
+    for i in range(8):
+        X_i, s_i = grasp_scaled(points, poses[i], 0.8, np.zeros(3), grasp)
+        np.testing.assert_allclose(X[i], X_i, atol=1e-12)
+        assert s[i] == pytest.approx(s_i, abs=1e-12)
+    assert np.array_equal(X[-1], away) and s[-1] == 0.8
 
 
 def test_contact_turns_contain_the_consistent_ones(box):
@@ -240,3 +260,47 @@ def test_pipeline_refines_a_short_scale_again_from_the_opening():
 def surface_samples_of(mesh) -> np.ndarray:
     """20k area samples of ``mesh`` (its frame), seeded."""
     return np.asarray(trimesh.sample.sample_surface(mesh, 20000, seed=0)[0])
+
+
+def test_grasp_grid_ranks_rotations_at_the_openings_scale():
+    """``coarse._grasp_grid``: the rotation grid again, each rotation at the scale at which
+    its footprint spans the opening, with the bbox scale 0.6 x the truth (what a brick the
+    fingers mostly hide gave). Its best hypothesis is a neighbour of the true rotation
+    (within 30 degrees up to the box's half turns: measured 23; the grid's nearest rotation
+    is 14 off, its points up to 35 apart) near the true scale (within 15 %, measured 0.93:
+    a grid rotation off the truth spans the 120 mm opening with a longer footprint), kept
+    through the corrections — not the 0.6 it was given."""
+    from drake_twin.twin.align import coarse as CO
+    from drake_twin.twin.align.coarse import make_crop
+    from drake_twin.twin.align.prefilter import surface_samples
+    from drake_twin.twin.align.rotations import super_fibonacci_rotations
+    from drake_twin.twin.render import MeshRenderer
+    from test_align import observe
+
+    mesh, scale = trimesh.creation.box((1.0, 0.6, 0.45)), 0.12
+    X_WO = make_transform(rotation_from_rpy([0.3, 0.2, 0.4]), [0.0, 0.0, 0.1])
+    obs = observe(mesh, X_WO, scale, np.random.default_rng(3), noise=0.0005).validated()
+    config = AlignConfig()
+    crop = make_crop(obs, obs.p_WP, config.render_size, config.crop_margin, None)
+    R_OP = np.array([[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+    grasp = GraspContact(X_WO @ make_transform(R_OP), scale * 1.0, (0.024, 0.016, 0.044))
+    rotations = super_fibonacci_rotations(config.num_rotations)
+    scale0 = 0.6 * scale
+    m_o = CO.crop_points(crop, crop.depth, observed=True).mean(axis=0)
+    A_o = np.count_nonzero(crop.mask & ~crop.ignore)
+    radius_O = float(np.linalg.norm([1.0, 0.6, 0.45]) / 2)
+    p_VO = m_o + m_o / np.linalg.norm(m_o) * 0.5 * scale0 * radius_O
+    p_VO = np.broadcast_to(p_VO, (len(rotations), 3))
+    samples = surface_samples(mesh, config.prefilter_points, np.random.default_rng(0))
+    found, renders = CO._grasp_grid(MeshRenderer(mesh), rotations, crop, p_VO, scale0, np.zeros(3), radius_O, m_o, A_o,
+                                    samples, (samples[0], grasp), config)
+    assert len(found) == config.grasp_grid_keep and renders >= config.grasp_grid_top_k
+    X, s, score = found[0]
+    R_err = min(np.degrees(CO._angle(X[:3, :3], X_WO[:3, :3] @ np.diag(d)))
+                for d in ((1, 1, 1), (1, -1, -1), (-1, 1, -1), (-1, -1, 1)))
+    assert R_err < 30.0 and s == pytest.approx(scale, rel=0.15), (R_err, s / scale, score)
+    # searched only when the best hypothesis's scale disagrees with its rotation's opening
+    # scale (by more than grasp_scale_tolerance 12 %): the true pose at 0.6 x does, at 1 x not
+    X_VO = invert(crop.X_WV) @ X_WO
+    assert CO._disagrees_with_opening([X_VO], [scale0], [1.0], np.zeros(3), (samples[0], grasp), crop.X_WV, config)
+    assert not CO._disagrees_with_opening([X_VO], [scale], [1.0], np.zeros(3), (samples[0], grasp), crop.X_WV, config)

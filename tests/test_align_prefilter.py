@@ -204,3 +204,21 @@ def test_prefilter_ranks_a_hollow_cup_like_the_renders():
     # centroid of every facing sample 0.221. 0.35 leaves room for pixel-rounding differences
     # and still fails the old formulation.
     assert np.mean(correlations) > 0.35, correlations
+
+
+def test_prefilter_keeps_given_scales(scene):
+    """``splat_scores(scales=)``: each hypothesis at its own scale, moved but not rescaled by
+    the correction (a held object's scale from the gripper opening). At the true scale the
+    true rotation ranks near the top of the grid at that scale (measured 0), and at half
+    the scale it scores far lower (measured 0.78 -> 0.09): the default path's area
+    correction would have grown it back by 1.4."""
+    mesh, _, crop, X_WO = scene
+    R_VO_true = (invert(crop.X_WV) @ X_WO)[:3, :3]
+    rotations = np.concatenate([super_fibonacci_rotations(240), R_VO_true[None], R_VO_true[None]])
+    p_VO, m_o = _placement(crop, rotations, 0.12, np.zeros(3), 1.0)
+    scales = np.full(len(rotations), 0.12)
+    scales[-1] = 0.06
+    samples = surface_samples(mesh, 6000, np.random.default_rng(1))
+    scores = splat_scores(samples, rotations, crop, p_VO, 0.12, m_o, AlignConfig(), scales=scales)
+    assert int(np.count_nonzero(scores[:-1] > scores[-2])) < 5
+    assert scores[-2] > scores[-1] + 0.5, scores[-2:]

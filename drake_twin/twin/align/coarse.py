@@ -35,7 +35,8 @@ import cv2
 import numpy as np
 
 from drake_twin.geometry import CameraIntrinsics, invert, make_transform, rotation_from_axis_angle, transform_points
-from drake_twin.twin.align.contact import GraspContact, centre_between_pads, contact_residuals, contact_turns
+from drake_twin.twin.align.contact import (GraspContact, centre_between_pads, contact_residuals, contact_turns,
+                                            grasp_scaled, grasp_scaled_many)
 from drake_twin.twin.align.prefilter import _splat_scores_reference, splat_scores
 from drake_twin.twin.align.types import AlignConfig, ExcludeFn, Observation
 from drake_twin.twin.render import MeshRenderer
@@ -48,6 +49,10 @@ __all__ = ["CropView", "make_crop", "CoarseResult", "coarse_search", "score_dept
 # 20k-face mesh 5-8 ms), above the benchmark's 3000-face meshes: decimating those to 1000
 # or 2000 faces cost 2 of 42 coarse successes (MSSD < 0.1 diam.: 29 -> 27), so it is not done.
 COARSE_RENDER_FACES = 10000
+# Surface samples (the pre-filter's first, in random order) that give each grid rotation its
+# grasp scale (_grasp_grid): 1500 of 6000, 0.18 against 0.64 s for 240 rotations on the busy
+# 2-core machine
+GRASP_GRID_POINTS = 1500
 
 
 @dataclass
@@ -167,6 +172,9 @@ class CoarseResult:
     # (X_WO, scale, score) of the best hypotheses, best first, pairwise at least
     # config.hypothesis_separation apart in rotation; [0] is the result above.
     candidates: list = field(default_factory=list)
+    # (X_WO, scale, score) of a held object's grid at the scales the gripper opening gives
+    # (_grasp_grid), best first, distinct as above; their scores are not comparable with the others'
+    grasp_candidates: list = field(default_factory=list)
 
 
 def _render(renderer: MeshRenderer, crop: CropView, X_VO: np.ndarray, scale: float, radius: float) -> np.ndarray:
@@ -176,10 +184,11 @@ def _render(renderer: MeshRenderer, crop: CropView, X_VO: np.ndarray, scale: flo
 
 
 def _evaluate(renderer: MeshRenderer, crop: CropView, R_VO: np.ndarray, p_VO: np.ndarray, s: float,
-              radius_O: float, m_o: np.ndarray, A_o: int, corrections: int, config: AlignConfig):
+              radius_O: float, m_o: np.ndarray, A_o: int, corrections: int, config: AlignConfig, *,
+              fixed_scale: bool = False):
     """Render one hypothesis, correcting its translation and scale ``corrections`` times
-    (rendered visible centroid onto the observed one, silhouette areas equal).
-    Returns ``(score, X_VO, scale, renders)``."""
+    (rendered visible centroid onto the observed one, silhouette areas equal; with
+    ``fixed_scale`` the translation only). Returns ``(score, X_VO, scale, renders)``."""
     X_VO = make_transform(R_VO, p_VO)
     score, renders = -np.inf, 0
     for step in range(corrections + 1):
@@ -195,7 +204,7 @@ def _evaluate(renderer: MeshRenderer, crop: CropView, R_VO: np.ndarray, p_VO: np
         if step == corrections:
             break
         m_r = crop.points_V(depth, select).mean(axis=0)
-        k = float(np.clip(np.sqrt(A_o / A_r) * m_o[2] / m_r[2], 0.7, 1.4))
+        k = 1.0 if fixed_scale else float(np.clip(np.sqrt(A_o / A_r) * m_o[2] / m_r[2], 0.7, 1.4))
         X_VO = make_transform(R_VO, m_o + k * (X_VO[:3, 3] - m_r))
         s *= k
     return score, X_VO, s, renders
@@ -265,6 +274,12 @@ def coarse_search(renderer: MeshRenderer, rotations: np.ndarray, crop: CropView,
     if contact is not None and config.contact_turns > 1:
         renders += _contact_search(evaluate, poses, scales, scores, center_O, step, config, optima, contact,
                                    crop.X_WV, reference=reference)
+    grasp_candidates = []
+    if contact is not None and samples is not None and config.grasp_grid_keep > 0 and not reference \
+            and _disagrees_with_opening(poses, scales, scores, center_O, contact, crop.X_WV, config):
+        grasp_candidates, n = _grasp_grid(renderer, rotations, crop, p_VO, scale0, center_O, radius_O, m_o, A_o,
+                                          samples, contact, config)
+        renders += n
     scores = np.asarray(scores)
     order = np.argsort(-scores)
     if features is not None or (full.textured and config.color_weight > 0):
@@ -280,7 +295,59 @@ def coarse_search(renderer: MeshRenderer, rotations: np.ndarray, crop: CropView,
             break
     candidates = [(crop.X_WV @ poses[i], float(scales[i]), float(scores[i])) for i in distinct]
     return CoarseResult(crop.X_WV @ poses[best_i], float(scales[best_i]), float(scores[best_i]), grid_scores, renders,
-                        candidates)
+                        candidates, grasp_candidates)
+
+
+def _disagrees_with_opening(poses: list, scales: list, scores: list, center_O: np.ndarray, contact: tuple,
+                            X_WV: np.ndarray, config: AlignConfig) -> bool:
+    """Whether the best hypothesis's scale differs from the one the gripper opening gives
+    its rotation by more than ``grasp_scale_tolerance`` (or nothing of it lies between the
+    pads): only then is the grid searched again at the opening's scales (:func:`_grasp_grid`).
+    When the best agrees, the bbox scale was right and the grid's ranking stands."""
+    points_O, grasp = contact
+    best = int(np.argmax(scores))
+    if not np.isfinite(scores[best]):
+        return True
+    rescaled = grasp_scaled(points_O[:GRASP_GRID_POINTS], X_WV @ poses[best], scales[best], center_O, grasp)
+    return rescaled is None or abs(rescaled[1] / scales[best] - 1.0) > config.grasp_scale_tolerance
+
+
+def _grasp_grid(renderer: MeshRenderer, rotations: np.ndarray, crop: CropView, p_VO: np.ndarray, scale0: float,
+                center_O: np.ndarray, radius_O: float, m_o: np.ndarray, A_o: int, samples: tuple, contact: tuple,
+                config: AlignConfig) -> tuple[list, int]:
+    """A held object's rotation grid again (when the best hypothesis disagrees with the
+    opening, :func:`_disagrees_with_opening`), each rotation at the scale at which its footprint
+    spans the gripper opening (:func:`~drake_twin.twin.align.contact.grasp_scaled_many`,
+    centred between the pads; scales beyond ``grasp_grid_scale_range`` times ``scale0`` either
+    way are left out): pre-filtered at those scales, the ``grasp_grid_top_k`` best rendered
+    with translation-only corrections (the scale kept), and the ``grasp_grid_keep`` best
+    distinct ones returned as ``[(X_WO, scale, score)]`` with the renders spent. The fingers
+    can hide most of a held brick: the grid then ranks rotations at the bounding-box scale of
+    what shows (Table I's held foam brick 16: 0.68 of the truth, the right rotation 224th of
+    240 by the pre-filter, the best rendered ones all wrong), while at its opening's scale the
+    right rotation ranks first."""
+    points_O, grasp = contact
+    X_WV, X_VW = crop.X_WV, invert(crop.X_WV)
+    X_VO = np.repeat(np.eye(4)[None], len(rotations), axis=0)
+    X_VO[:, :3, :3], X_VO[:, :3, 3] = rotations, p_VO
+    X_WO, s_g, ok = grasp_scaled_many(points_O[:GRASP_GRID_POINTS], X_WV[None] @ X_VO, scale0, center_O, grasp)
+    ok &= (s_g > scale0 / config.grasp_grid_scale_range) & (s_g < scale0 * config.grasp_grid_scale_range)
+    index = np.flatnonzero(ok)
+    if len(index) == 0:
+        return [], 0
+    X_VO = X_VW[None] @ X_WO[index]
+    cheap = splat_scores(samples, X_VO[:, :3, :3], crop, X_VO[:, :3, 3], scale0, m_o, config,
+                         downsample=config.prefilter_downsample, scales=s_g[index])
+    poses, scales, scores, renders = [], [], [], 0
+    for j in np.argsort(-cheap, kind="stable")[: config.grasp_grid_top_k]:
+        score, X, s, n = _evaluate(renderer, crop, X_VO[j, :3, :3], X_VO[j, :3, 3], float(s_g[index[j]]), radius_O,
+                                   m_o, A_o, config.coarse_corrections, config, fixed_scale=True)
+        renders += n
+        poses.append(X)
+        scales.append(s)
+        scores.append(score)
+    keep = _distinct_best(poses, scores, config.grasp_grid_keep, config.hypothesis_separation)
+    return [(X_WV @ poses[i], float(scales[i]), float(scores[i])) for i in keep], renders
 
 
 def _spin_search(evaluate, poses: list, scales: list, scores: list, center_O: np.ndarray, step: float,

@@ -28,7 +28,7 @@ from drake_twin.geometry import invert, rotation_from_axis_angle
 from drake_twin.twin.align.types import AlignmentError
 
 __all__ = ["GraspContact", "contact_residual", "contact_residuals", "centre_between_pads", "contact_turns",
-           "grasp_scaled"]
+           "grasp_scaled", "grasp_scaled_many"]
 
 
 @dataclass(frozen=True)
@@ -138,6 +138,48 @@ def grasp_scaled(points_O: np.ndarray, X_WO: np.ndarray, scale: float, center_O:
         X = centre_between_pads(points_O, X, scale, grasp)[0]
         c_W = X[:3, :3] @ (scale * center_O) + X[:3, 3]
     return X, float(scale)
+
+
+def _offset_extremes(q: np.ndarray, s: np.ndarray, c_P: np.ndarray, grasp: GraspContact):
+    """:func:`_extremes` of the points ``s q + c_P`` (``q (n, N, 3)`` pad-frame offsets from
+    the box centre at unit scale, ``s (n,)``, ``c_P (n, 3)``)."""
+    across, _, depth = grasp.pad_size
+    p = s[:, None, None] * q + c_P[:, None, :]
+    inside = (np.abs(p[..., 0]) <= across / 2) & (np.abs(p[..., 2]) <= depth / 2)
+    return (np.where(inside, p[..., 1], np.inf).min(axis=1), np.where(inside, p[..., 1], -np.inf).max(axis=1),
+            inside.any(axis=1))
+
+
+def grasp_scaled_many(points_O: np.ndarray, X_WO: np.ndarray, scale, center_O: np.ndarray, grasp: GraspContact,
+                      *, iterations: int = 4) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`grasp_scaled` of many poses at once (the coarse stage's whole rotation grid):
+    ``X_WO (n, 4, 4)``, ``scale`` scalar or ``(n,)``. Returns ``(X_WO (n, 4, 4), scale (n,),
+    ok (n,) bool)``; where ``ok`` is False (nothing between the pads) the pose and scale are
+    the given ones. :func:`grasp_scaled`'s steps (to rounding), from the points' pad-frame
+    offsets from the box centre, transformed once: a scale about the kept centre and a
+    shift along the closing axis move every point alike, so a step is a few array
+    operations (transforming 6000 points for 240 poses at every step took ~3 s here)."""
+    X_given = np.asarray(X_WO, dtype=float).reshape(-1, 4, 4)
+    n = len(X_given)
+    s = np.array(np.broadcast_to(np.asarray(scale, dtype=float), (n,)))
+    center_O = np.asarray(center_O, dtype=float)
+    X_PO = invert(grasp.X_WP)[None] @ X_given
+    R_PO = X_PO[:, :3, :3]
+    d = np.asarray(points_O, dtype=float) - center_O
+    q = (R_PO[:, None, :, 0] * d[None, :, 0, None] + R_PO[:, None, :, 1] * d[None, :, 1, None]
+         + R_PO[:, None, :, 2] * d[None, :, 2, None])  # (n, N, 3): R_PO d, unit scale
+    c_P = R_PO @ center_O * s[:, None] + X_PO[:, :3, 3]  # box centre in P: kept, but centred between the pads
+    ok = np.ones(n, dtype=bool)
+    for _ in range(iterations):
+        lo, hi, inside = _offset_extremes(q, s, c_P, grasp)
+        ok &= inside & (hi > lo)
+        s = np.where(ok, grasp.width * s / np.where(ok, hi - lo, 1.0), s)
+        lo, hi, inside = _offset_extremes(q, s, c_P, grasp)  # the footprint at the new scale, centred
+        c_P[:, 1] -= np.where(ok & inside, (np.where(inside, lo, 0.0) + np.where(inside, hi, 0.0)) / 2, 0.0)
+    X = X_given.copy()
+    p_WC = (grasp.X_WP[:3, :3] @ c_P.T).T + grasp.X_WP[:3, 3]  # the box centre back in the world
+    X[:, :3, 3] = p_WC - X_given[:, :3, :3] @ center_O * s[:, None]
+    return np.where(ok[:, None, None], X, X_given), np.where(ok, s, np.broadcast_to(np.asarray(scale, float), (n,))), ok
 
 
 def contact_turns(X_WO: np.ndarray, center_O: np.ndarray, scale: float, grasp: GraspContact, steps: int) -> np.ndarray:

@@ -171,11 +171,12 @@ def _contact_penalty(refined: list, points_O: np.ndarray | None, grasp: GraspCon
 
 def _refine(renderer: MeshRenderer, views, p_WP, X_WO: np.ndarray, scale: float, radius_O: float,
             voxel: float, config: AlignConfig, rng: np.random.Generator, *,
-            ransac: bool = True) -> tuple[np.ndarray, float, float]:
+            ransac: bool = True, keep_scale: bool = False) -> tuple[np.ndarray, float, float]:
     """Bbox scale + RANSAC/ICP rounds from one coarse hypothesis (``ransac=False``: ICP
     only) onto the observed cloud ``p_WP`` (an array or a :class:`TargetCloud` shared by
     the calls; with more views, all of theirs in the first view's world); ``views``: a
-    :class:`_View` list, or one crop (a single view). Returns ``(X_WO, scale, score)`` with
+    :class:`_View` list, or one crop (a single view); ``keep_scale``: no bbox rescaling (a
+    scale measured otherwise: the gripper opening's). Returns ``(X_WO, scale, score)`` with
     the re-rendered depth score of the result (the mean over the views)."""
     views = _as_views(views)
     crop_hi = views[0].crop_hi
@@ -187,11 +188,12 @@ def _refine(renderer: MeshRenderer, views, p_WP, X_WO: np.ndarray, scale: float,
         p_model = _model_cloud(renderer, views, X_WO, scale, radius_O, config)
         if len(p_model) < 30:
             raise AlignmentError("the model's rendered partial cloud is (almost) empty at the coarse pose")
-        k = float(np.clip(bbox_scale_ratio(p_model, p_WP), 0.7, 1.4))
-        m = p_model.mean(axis=0)
-        X_WO[:3, 3] = m + k * (X_WO[:3, 3] - m)
-        scale *= k
-        p_model = _model_cloud(renderer, views, X_WO, scale, radius_O, config)
+        if not keep_scale:
+            k = float(np.clip(bbox_scale_ratio(p_model, p_WP), 0.7, 1.4))
+            m = p_model.mean(axis=0)
+            X_WO[:3, 3] = m + k * (X_WO[:3, 3] - m)
+            scale *= k
+            p_model = _model_cloud(renderer, views, X_WO, scale, radius_O, config)
         candidates = register(p_model, target, config, rng, voxel=voxel, use_ransac=ransac and round_ == 0)
         best_score, X_best = -np.inf, X_WO
         for candidate in candidates:
@@ -408,6 +410,10 @@ def align_two_stage(mesh: trimesh.Trimesh, observation: Observation, config: Ali
         starts += [(X, coarse.scale, False) for X in box_turn_seeds(coarse.X_WO, coarse.scale, center_O,
                                                                     quarter=config.quarter_turn_hypotheses,
                                                                     steps=config.turn_steps, axes=seed_axes)]
+    # a held object's grid ranked at the opening's scales (coarse._grasp_grid): ICP only, the
+    # scale kept in this round (a bbox ratio of a pose 10-20 deg off took the right rotation of held
+    # foam brick 16 from 0.98 back to 0.68), last, so every start before it draws what it drew
+    starts += [(X, s, None) for X, s, _ in coarse.grasp_candidates]  # None: ICP only, the scale kept
     # One bbox-scale + registration round from every start, then the remaining rounds
     # only from the refine_keep best by the selection score (most turned copies are
     # plainly wrong after one round; refining them further would only cost time).
@@ -417,7 +423,8 @@ def align_two_stage(mesh: trimesh.Trimesh, observation: Observation, config: Ali
     refined, failures = [], []
     for X, s, ransac in starts:
         try:
-            X, s, _ = _refine(renderer, views, target, X, s, radius_O, voxel, first_round, rng, ransac=ransac)
+            X, s, _ = _refine(renderer, views, target, X, s, radius_O, voxel, first_round, rng, ransac=bool(ransac),
+                              keep_scale=ransac is None)
         except AlignmentError as exc:  # this hypothesis renders (almost) nothing; others may
             failures.append(str(exc))
             continue

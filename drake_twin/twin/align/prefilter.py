@@ -52,10 +52,12 @@ def _image(crop, downsample: int):
 
 def splat_scores(samples: tuple[np.ndarray, np.ndarray], rotations: np.ndarray, crop, p_VO: np.ndarray,
                  scale0: float, m_o: np.ndarray, config: AlignConfig, *, downsample: int = 2,
-                 chunk: int = 20) -> np.ndarray:
+                 chunk: int = 20, scales: np.ndarray | None = None) -> np.ndarray:
     """Pre-filter scores ``(n,)`` of the hypotheses ``R_VO = rotations[i]`` placed at
     ``p_VO[i]`` (V frame, m) with scale ``scale0``; ``m_o`` is the observed visible
-    centroid in V. Higher is better, comparable only among themselves."""
+    centroid in V. Higher is better, comparable only among themselves. ``scales (n,)``:
+    each hypothesis at its own scale instead, kept (the correction moves it only; a held
+    object's scale from the gripper opening, :func:`~drake_twin.twin.align.contact.grasp_scaled_many`)."""
     p_O, n_O = samples
     h, w, (fx, fy, cx, cy), valid, observed, depth_o = _image(crop, downsample)
     valid_f, observed_f = valid.ravel(), observed.ravel()
@@ -68,13 +70,21 @@ def splat_scores(samples: tuple[np.ndarray, np.ndarray], rotations: np.ndarray, 
     nT = np.ascontiguousarray(np.asarray(n_O).T, dtype=np.float32)                         # (3, n)
     sp_dot_n = (sp * nT).sum(axis=0)                                         # (n,)
     m_o32 = np.asarray(m_o, dtype=np.float32)
+    if scales is not None:
+        p32 = np.ascontiguousarray(np.asarray(p_O, dtype=float).T, dtype=np.float32)       # (3, n) unit
+        p_dot_n = (p32 * nT).sum(axis=0)
     out = np.empty(len(rotations))
     for start in range(0, len(rotations), chunk):
         R = np.asarray(rotations[start:start + chunk], dtype=np.float32)    # (r, 3, 3)
         t = np.asarray(p_VO[start:start + chunk], dtype=np.float32)         # (r, 3)
         r = len(R)
-        P = _contract(R, sp) + t[:, :, None]                                 # (r, 3, n)
-        NP = sp_dot_n + _contract(np.einsum("rji,rj->ri", R, t), nT)         # (r, n): (R n) . P
+        if scales is None:
+            P = _contract(R, sp) + t[:, :, None]                             # (r, 3, n)
+            NP = sp_dot_n + _contract(np.einsum("rji,rj->ri", R, t), nT)     # (r, n): (R n) . P
+        else:
+            s_r = np.asarray(scales[start:start + chunk], dtype=np.float32)  # (r,)
+            P = s_r[:, None, None] * _contract(R, p32) + t[:, :, None]
+            NP = s_r[:, None] * p_dot_n + _contract(np.einsum("rji,rj->ri", R, t), nT)
         facing = NP < 0.0
         u, v, keep = _project(P, facing, fx, fy, cx, cy, w, h)
         pixel = v * w + u
@@ -90,7 +100,10 @@ def splat_scores(samples: tuple[np.ndarray, np.ndarray], rotations: np.ndarray, 
         keep &= P[:, 2, :] <= zbuf[index] + tau
         F = keep.astype(np.float32)
         m_r = np.einsum("rin,rn->ri", P, F) / np.maximum(F.sum(axis=1), 1.0)[:, None]
-        k = np.clip(np.sqrt(A_o / A_r) * m_o32[2] / np.maximum(m_r[:, 2], 1e-6), 0.7, 1.4).astype(np.float32)
+        if scales is None:
+            k = np.clip(np.sqrt(A_o / A_r) * m_o32[2] / np.maximum(m_r[:, 2], 1e-6), 0.7, 1.4).astype(np.float32)
+        else:  # the scale is given: the visible centroid is moved onto the observed one
+            k = np.ones(r, dtype=np.float32)
         shift = m_o32 - k[:, None] * m_r                                     # P' = k P + shift
         P = k[:, None, None] * P + shift[:, :, None]
         facing = (k[:, None] * NP + _contract(np.einsum("rji,rj->ri", R, shift), nT)) < 0.0

@@ -105,6 +105,16 @@ class AlignConfig:
     # also refined from that scale (the fingers hide most of a held brick: its seen part's bbox scale
     # was 0.68 of the truth in a Table I trial); 0 = off
     grasp_scale_tolerance: float = 0.12
+    # held objects (coarse._grasp_grid), when the best coarse hypothesis's scale disagrees with the
+    # opening's for its rotation by more than grasp_scale_tolerance: the rotation grid again, each at
+    # its opening scale (within grasp_grid_scale_range x the bbox scale either way), pre-filtered, the
+    # grasp_grid_top_k best rendered with the scale kept, the grasp_grid_keep best distinct ones refined
+    # as more starts (ICP, the scale kept in their first round); 0 = off. Held foam brick 16: the bbox
+    # scale of what the fingers leave in view is 0.68, the right rotation ranks 224th of 240 at it,
+    # first at the opening's scale (pre-filter rank 25: hence 32 rendered)
+    grasp_grid_keep: int = 2
+    grasp_grid_top_k: int = 32
+    grasp_grid_scale_range: float = 1.6
     # refinement's last search (spin.py): the axis_spin_top_k best refined poses (one per pose family)
     # turned in 360/axis_spin_steps deg steps about each near-symmetry axis of the mesh (a mug's body
     # axis: a 45 deg turn keeps the samples' distance quantile within axis_spin_tolerance x the sampling's
@@ -166,6 +176,9 @@ class AlignConfig:
                              f"{self.contact_slack}")
         if self.grasp_scale_tolerance < 0:
             raise ValueError(f"grasp_scale_tolerance must be >= 0 (0 = off), got {self.grasp_scale_tolerance}")
+        if self.grasp_grid_keep < 0 or self.grasp_grid_top_k < 1 or not self.grasp_grid_scale_range > 1:
+            raise ValueError(f"grasp_grid_keep must be >= 0 (0 = off), grasp_grid_top_k >= 1 and grasp_grid_scale_range "
+                             f"> 1, got {self.grasp_grid_keep}, {self.grasp_grid_top_k}, {self.grasp_grid_scale_range}")
         if self.axis_spin_steps == 1 or min(self.axis_spin_steps, self.axis_spin_top_k, self.axis_spin_keep,
                                             self.axis_spin_screen) < 0 or self.axis_spin_screen_iterations < 1 \
                 or self.axis_spin_tolerance < 1.0:
