@@ -324,8 +324,8 @@ def _grasp_grid(renderer: MeshRenderer, rotations: np.ndarray, crop: CropView, p
     distinct ones returned as ``[(X_WO, scale, score)]`` with the renders spent. The fingers
     can hide most of a held brick: the grid then ranks rotations at the bounding-box scale of
     what shows (Table I's held foam brick 16: 0.68 of the truth, the right rotation 224th of
-    240 by the pre-filter, the best rendered ones all wrong), while at its opening's scale the
-    right rotation ranks first."""
+    240 by the pre-filter, the best rendered ones all wrong), while at their opening's scales
+    the right rotation is the best rendered one (25th by the pre-filter: hence 32 rendered)."""
     points_O, grasp = contact
     X_WV, X_VW = crop.X_WV, invert(crop.X_WV)
     X_VO = np.repeat(np.eye(4)[None], len(rotations), axis=0)

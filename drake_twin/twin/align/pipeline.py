@@ -401,19 +401,20 @@ def align_two_stage(mesh: trimesh.Trimesh, observation: Observation, config: Ali
     # box axes, and keep the one whose re-rendered view agrees best with the observation
     # (select.py): a coarse score cannot always tell an object from its turned copy (a
     # mug's handle seen edge-on, a near-square brick), a refined one more often can.
-    starts = [(X, s, True) for X, s, _ in coarse.candidates or [(coarse.X_WO, coarse.scale, coarse.score)]]
+    # (X_WO, scale, RANSAC too, scale kept in the first round) of every refinement start
+    starts = [(X, s, True, False) for X, s, _ in coarse.candidates or [(coarse.X_WO, coarse.scale, coarse.score)]]
     axes = []  # near-symmetry axes: their turns are searched by the spin below, not seeded here
     if spin:
         axes = symmetry_axes(points_O[:3000], center_O, radius_O, tolerance=config.axis_spin_tolerance)
     if config.flip_hypotheses:  # ICP only from the turned copies
         seed_axes = [a for a in range(3) if not any(axis.axis_O[a] == 1.0 for axis in axes)]
-        starts += [(X, coarse.scale, False) for X in box_turn_seeds(coarse.X_WO, coarse.scale, center_O,
-                                                                    quarter=config.quarter_turn_hypotheses,
-                                                                    steps=config.turn_steps, axes=seed_axes)]
+        seeds = box_turn_seeds(coarse.X_WO, coarse.scale, center_O, quarter=config.quarter_turn_hypotheses,
+                               steps=config.turn_steps, axes=seed_axes)
+        starts += [(X, coarse.scale, False, False) for X in seeds]
     # a held object's grid ranked at the opening's scales (coarse._grasp_grid): ICP only, the
     # scale kept in this round (a bbox ratio of a pose 10-20 deg off took the right rotation of held
     # foam brick 16 from 0.98 back to 0.68), last, so every start before it draws what it drew
-    starts += [(X, s, None) for X, s, _ in coarse.grasp_candidates]  # None: ICP only, the scale kept
+    starts += [(X, s, False, True) for X, s, _ in coarse.grasp_candidates]
     # One bbox-scale + registration round from every start, then the remaining rounds
     # only from the refine_keep best by the selection score (most turned copies are
     # plainly wrong after one round; refining them further would only cost time).
@@ -421,10 +422,10 @@ def align_two_stage(mesh: trimesh.Trimesh, observation: Observation, config: Ali
     sampler = (TextureSampler(mesh) if renderer.textured and config.selection_color_weight > 0
                and config.selection_color_source == "texture" else None)
     refined, failures = [], []
-    for X, s, ransac in starts:
+    for X, s, ransac, keep_scale in starts:
         try:
-            X, s, _ = _refine(renderer, views, target, X, s, radius_O, voxel, first_round, rng, ransac=bool(ransac),
-                              keep_scale=ransac is None)
+            X, s, _ = _refine(renderer, views, target, X, s, radius_O, voxel, first_round, rng, ransac=ransac,
+                              keep_scale=keep_scale)
         except AlignmentError as exc:  # this hypothesis renders (almost) nothing; others may
             failures.append(str(exc))
             continue
