@@ -130,3 +130,15 @@ def test_a_remembered_depth_gives_the_same_surface(mug):
     for a, b in ((later.depth, fresh.depth), (later.face, fresh.face), (later.bary, fresh.bary)):
         np.testing.assert_array_equal(a, b)
     assert (later.face >= 0).sum() > 2000
+
+
+@pytest.mark.parametrize("engine", DEPTH_ENGINES)
+def test_a_non_positive_scale_is_a_clear_error(mug, engine):
+    """Depth and colour renders name a zero or negative scale (VTK's depth path divided by it
+    first: a ZeroDivisionError)."""
+    renderer = MeshRenderer(mug, depth_engine=engine)
+    for scale in (0.0, -0.1):
+        with pytest.raises(DrakeTwinError, match="scale must be positive"):
+            renderer.render_depth(np.eye(4), COARSE, scale=scale)
+        with pytest.raises(DrakeTwinError, match="scale must be positive"):
+            renderer.render_color(np.eye(4), COARSE, scale=scale)

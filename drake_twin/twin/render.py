@@ -299,14 +299,14 @@ class MeshRenderer:
         return self._cameras[key]
 
     @staticmethod
-    def _unit_pose(X_OC: np.ndarray, scale: float):
-        from pydrake.math import RigidTransform
-
+    def _unit_matrix(X_OC: np.ndarray, scale: float) -> np.ndarray:
+        """The camera pose ``(4, 4)`` for the unit mesh: the translation divided by ``scale``."""
         if not scale > 0:
             raise DrakeTwinError(f"MeshRenderer: scale must be positive, got {scale}")
         X = np.array(X_OC, dtype=float)
         X[:3, 3] /= scale
-        return RigidTransform(X)
+        return X
+
 
     def render_depth(self, X_OC: np.ndarray, intrinsics: CameraIntrinsics, *, scale: float = 1.0,
                      near: float = 0.01, far: float = 10.0) -> np.ndarray:
@@ -334,17 +334,16 @@ class MeshRenderer:
         if key in self._recent_depth:  # the same inputs render the same image
             self._recent_depth.move_to_end(key)
             return self._recent_depth[key]
+        X_unit = self._unit_matrix(X_OC, scale)  # checks the scale before anything divides by it
         if self._raycast is not None:
-            if not scale > 0:
-                raise DrakeTwinError(f"MeshRenderer: scale must be positive, got {scale}")
-            X_unit = X_OC.copy()  # the matrix _unit_pose's RigidTransform holds, without building one
-            X_unit[:3, 3] /= scale
             image = self._raycast.render(X_unit, intrinsics, near / scale, far / scale)
             image.depth[:] *= np.float32(scale)
         else:
+            from pydrake.math import RigidTransform
+
             camera = self._camera(intrinsics, near / scale, far / scale, "depth")
             scene = self._depth_scene
-            rendered = scene.query.RenderDepthImage(camera, scene.world_id, self._unit_pose(X_OC, scale))
+            rendered = scene.query.RenderDepthImage(camera, scene.world_id, RigidTransform(X_unit))
             depth = np.array(rendered.data, dtype=np.float32, copy=True).reshape(intrinsics.height, intrinsics.width)
             depth[~np.isfinite(depth) | (depth <= 0)] = np.nan
             depth *= np.float32(scale)
@@ -357,10 +356,13 @@ class MeshRenderer:
     def render_color(self, X_OC: np.ndarray, intrinsics: CameraIntrinsics, *, scale: float = 1.0,
                      near: float = 0.01, far: float = 10.0) -> np.ndarray:
         """RGB ``(H, W, 3)`` uint8 image of the scaled mesh from ``X_OC`` (see :meth:`render_depth`)."""
+        from pydrake.math import RigidTransform
+
+        X_unit = self._unit_matrix(X_OC, scale)
         camera = self._camera(intrinsics, near / scale, far / scale, "color")
         if self._color_scene is None:  # the first colour render: a (textured) mesh's VTK scene
             self._color_scene = _Scene(self._tmp.name, "textured" if self.textured else "mesh", self._mesh,
                                        self.textured, self._rgba)
         scene = self._color_scene
-        image = scene.query.RenderColorImage(camera, scene.world_id, self._unit_pose(X_OC, scale))
+        image = scene.query.RenderColorImage(camera, scene.world_id, RigidTransform(X_unit))
         return np.array(image.data, copy=True).reshape(intrinsics.height, intrinsics.width, 4)[..., :3]
