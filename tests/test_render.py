@@ -132,6 +132,27 @@ def test_a_remembered_depth_gives_the_same_surface(mug):
     assert (later.face >= 0).sum() > 2000
 
 
+def test_the_seen_pixels_hits_equal_the_filled_images(mug):
+    """``SurfaceImage.seen()`` (what the texture lookup reads) gives each finite-depth pixel's
+    triangle and barycentric point straight from the cast's hits, bit-equal to indexing the
+    filled images; a copy keeps the hits unfilled and is equal too, and writing into the
+    copy's depth leaves the remembered image alone."""
+    renderer = MeshRenderer(mug)
+    X_OC = look_at([0.3, -0.4, 0.25], [0.0, 0.0, 0.0])
+    surface = renderer.render_surface(X_OC, FINE, scale=0.12)
+    assert surface._hits is not None  # the copy the renderer hands out is still lazy
+    face, bary = surface.seen()
+    seen = np.isfinite(surface.depth)
+    assert len(face) == seen.sum() > 2000 and face.dtype == np.int32 and bary.dtype == np.float32
+    np.testing.assert_array_equal(face, surface.face[seen])
+    np.testing.assert_array_equal(bary, surface.bary[seen])
+    filled = surface.copy()  # of a filled image: its own arrays
+    np.testing.assert_array_equal(filled.seen()[0], face)
+    surface.depth[:] = np.nan
+    again = renderer.render_surface(X_OC, FINE, scale=0.12)
+    np.testing.assert_array_equal(np.isfinite(again.depth), seen)
+
+
 @pytest.mark.parametrize("engine", DEPTH_ENGINES)
 def test_a_non_positive_scale_is_a_clear_error(mug, engine):
     """Depth and colour renders name a zero or negative scale (VTK's depth path divided by it

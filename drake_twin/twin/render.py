@@ -144,7 +144,21 @@ class SurfaceImage:
             self._fill()
         return self._bary
 
+    def seen(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(face (N,), bary (N, 2))`` at the pixels with a finite depth, in row-major order
+        (``face[np.isfinite(depth)]``, ``bary[...]``), straight from a ray cast's hits: the
+        full-size images are not built."""
+        if self._hits is None:
+            seen = np.isfinite(self.depth)
+            return self.face[seen], self.bary[seen]
+        # the window's pixels in row-major order are the image's, and only they can be finite
+        _, seen, ids, uvs = self._hits
+        return ids[seen].astype(np.int32), uvs[seen]
+
     def copy(self) -> "SurfaceImage":
+        """A copy: its own depth image; a ray cast's hits, never written, shared until filled."""
+        if self._hits is not None:
+            return SurfaceImage(self.depth.copy(), None, None, hits=self._hits)
         return SurfaceImage(self.depth.copy(), self.face.copy(), self.bary.copy())
 
 

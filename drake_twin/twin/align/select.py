@@ -208,7 +208,12 @@ class TextureSampler:
         self._mesh, self._image = mesh, image
         self._spacing, self._max_subdivision = spacing, max_subdivision
         self._face_uv = np.asarray(visual.uv, dtype=float)[np.asarray(mesh.faces)]  # (F, 3, 2)
-        self._texels = np.asarray(image.convert("RGB"), dtype=np.float32)  # (h, w, 3)
+        # the texels (h, w, 3) as 8 bits, one row per texel: a lookup gathers ~6000 scattered texels
+        # per image, from 12 MB instead of float32's 50 MB for a 2048x2048 texture (0.05 against
+        # 0.33 ms per 6000, this 2-core machine)
+        texels = np.asarray(image.convert("RGB"), dtype=np.uint8)
+        self._texture_shape = texels.shape[:2]
+        self._texels = texels.reshape(-1, 3)
         self._tree = self._rgb = None
 
     def _lattice(self) -> None:
@@ -257,12 +262,12 @@ class TextureSampler:
             raise AlignmentError(f"TextureSampler.at_faces: face indices must be in [0, {len(self._face_uv)}), "
                                  f"got {face.min()}..{face.max()}")
         b = np.asarray(bary, dtype=float).reshape(-1, 2)
-        tri = self._face_uv[face]  # (N, 3, 2)
+        tri = np.take(self._face_uv, face, axis=0)  # (N, 3, 2)
         uv = (1.0 - b[:, :1] - b[:, 1:]) * tri[:, 0] + b[:, :1] * tri[:, 1] + b[:, 1:] * tri[:, 2]
-        h, w = self._texels.shape[:2]
+        h, w = self._texture_shape
         x = np.round((uv[:, 0] * (w - 1)) % w).astype(np.int64) % w  # the texel uv_to_color reads
         y = np.round(((1.0 - uv[:, 1]) * (h - 1)) % h).astype(np.int64) % h
-        return self._texels[y, x]
+        return np.take(self._texels, y * w + x, axis=0).astype(np.float32)
 
 
 def albedo_image(sampler: TextureSampler, depth_r: np.ndarray, crop, X_WO: np.ndarray, scale: float,
@@ -278,7 +283,9 @@ def albedo_image(sampler: TextureSampler, depth_r: np.ndarray, crop, X_WO: np.nd
     if not seen.any():
         return out
     if surface is not None:
-        out[seen] = sampler.at_faces(surface.face[seen], surface.bary[seen])
+        # the render's own depth: its seen pixels' hits without the full-size face / bary images
+        face, bary = surface.seen() if depth_r is surface.depth else (surface.face[seen], surface.bary[seen])
+        out[seen] = sampler.at_faces(face, bary)
     else:
         p_W = transform_points(crop.X_WV, crop.points_V(depth_r, seen))
         out[seen] = sampler(transform_points(invert(X_WO), p_W) / scale)
