@@ -183,3 +183,47 @@ def test_the_screen_ranks_turns_by_their_refined_score():
     assert sorted(order) == list(range(len(turns)))  # every turn back, unchanged
     assert set(order[:2]) == {2, 4}, np.degrees(angles[order])  # the near ones lead
     assert all(s == scale for _, s in ranked)
+
+
+def test_the_box_turn_screen_ranks_the_turn_back_to_the_truth_first():
+    """``turn_screen_keep``: the box-turn seeds are ranked by ``pipeline._screen_turns`` and
+    only the best are fully refined. The synthetic mug's coarse pose upside down (the
+    truth turned 180 degrees about x): of the 10 seeds about its two box axes that are not
+    its body axis, the 180-degree turn about x is the truth itself and must come first
+    (the 180-degree turn about y is the mug upright with its handle on the far side); in
+    the pipeline (spin off: 15 seeds about all three axes) ``turn_screen_keep`` 3 leaves 12
+    unrefined, and both find the pose within 5 degrees."""
+    from drake_twin.twin.align import pipeline as P
+    from drake_twin.twin.align.coarse import make_crop
+    from drake_twin.twin.align.refine import TargetCloud, auto_voxel
+    from drake_twin.twin.align.select import box_turn_seeds, turned
+    from drake_twin.twin.render import MeshRenderer
+    from test_align import observe as observe_depth
+
+    mesh, scale = mug(), 0.12
+    X_WO = make_transform(rotation_from_rpy([0.0, 0.0, 0.9]), [0.0, 0.0, scale * HEIGHT / 2])
+    obs = observe_depth(mesh, X_WO, scale, np.random.default_rng(4)).validated()
+    config = AlignConfig()
+    views = [P._View(make_crop(obs, obs.p_WP, config.render_size, config.crop_margin, None),
+                     make_crop(obs, obs.p_WP, config.refine_render_size, config.crop_margin, None))]
+    lo, hi = mesh.bounds
+    center_O, radius_O = (lo + hi) / 2, float(np.linalg.norm(hi - lo) / 2)
+    upside_down = turned(X_WO, scale, center_O, np.array([1.0, 0.0, 0.0]), np.pi)
+    seeds = box_turn_seeds(upside_down, scale, center_O, steps=6, axes=(0, 1))
+    assert len(seeds) == 10
+    ranked = P._screen_turns(MeshRenderer(mesh), views, TargetCloud(obs.p_WP), [(X, scale) for X in seeds], radius_O,
+                             auto_voxel(obs.p_WP, config), config, np.random.default_rng(0), None)
+    assert len(ranked) == 10
+    errors = [np.degrees(rotation_angle(X[:3, :3].T @ X_WO[:3, :3])) for X, _ in ranked]
+    assert errors[0] < 1e-6, errors  # the seed back to the truth, unchanged
+    assert min(errors[1:]) > 50.0, errors  # the others are 60-180 degree turns of it
+
+    # the refined starts, spin off: the coarse candidates + the seeds about all three box axes (15)
+    base = dataclasses.replace(config, axis_spin_steps=0, turn_screen_keep=0)
+    full = align_two_stage(mesh, obs, base, rng=np.random.default_rng(0))
+    screened = align_two_stage(mesh, obs, dataclasses.replace(base, turn_screen_keep=3), rng=np.random.default_rng(0))
+    assert len(full.hypotheses) - len(screened.hypotheses) == 15 - 3
+    for result in (full, screened):
+        assert np.degrees(rotation_angle(result.X_WO[:3, :3].T @ X_WO[:3, :3])) < 5.0
+    with pytest.raises(ValueError, match="turn_screen_keep must be >= 0"):
+        AlignConfig(turn_screen_keep=-1)

@@ -401,6 +401,8 @@ def align_two_stage(mesh: trimesh.Trimesh, observation: Observation, config: Ali
     # box axes, and keep the one whose re-rendered view agrees best with the observation
     # (select.py): a coarse score cannot always tell an object from its turned copy (a
     # mug's handle seen edge-on, a near-square brick), a refined one more often can.
+    sampler = (TextureSampler(mesh) if renderer.textured and config.selection_color_weight > 0
+               and config.selection_color_source == "texture" else None)
     # (X_WO, scale, RANSAC too, scale kept in the first round) of every refinement start
     starts = [(X, s, True, False) for X, s, _ in coarse.candidates or [(coarse.X_WO, coarse.scale, coarse.score)]]
     axes = []  # near-symmetry axes: their turns are searched by the spin below, not seeded here
@@ -410,6 +412,9 @@ def align_two_stage(mesh: trimesh.Trimesh, observation: Observation, config: Ali
         seed_axes = [a for a in range(3) if not any(axis.axis_O[a] == 1.0 for axis in axes)]
         seeds = box_turn_seeds(coarse.X_WO, coarse.scale, center_O, quarter=config.quarter_turn_hypotheses,
                                steps=config.turn_steps, axes=seed_axes)
+        if 0 < config.turn_screen_keep < len(seeds):
+            seeds = [X for X, _ in _screen_turns(renderer, views, target, [(X, coarse.scale) for X in seeds], radius_O,
+                                                 voxel, config, rng, sampler)[: config.turn_screen_keep]]
         starts += [(X, coarse.scale, False, False) for X in seeds]
     # a held object's grid ranked at the opening's scales (coarse._grasp_grid): ICP only, the
     # scale kept in this round (a bbox ratio of a pose 10-20 deg off took the right rotation of held
@@ -419,8 +424,6 @@ def align_two_stage(mesh: trimesh.Trimesh, observation: Observation, config: Ali
     # only from the refine_keep best by the selection score (most turned copies are
     # plainly wrong after one round; refining them further would only cost time).
     first_round = dataclasses.replace(config, refine_rounds=1)
-    sampler = (TextureSampler(mesh) if renderer.textured and config.selection_color_weight > 0
-               and config.selection_color_source == "texture" else None)
     refined, failures = [], []
     for X, s, ransac, keep_scale in starts:
         try:

@@ -75,6 +75,11 @@ class AlignConfig:
     flip_hypotheses: bool = True               # also refine the best one turned 180 deg about each box axis (ICP)
     quarter_turn_hypotheses: bool = True       # ... and turned by the other turn_steps multiples about each (ICP)
     turn_steps: int = 6                        # ... those turns: the multiples of 360/turn_steps deg (6: 60 deg)
+    # the box-turn seeds (10 on a mug, 15 on a box) screened as a spin's turns (pipeline._screen_turns:
+    # a cheap ICP in the coarse crop, the coarse selection score) and only the turn_screen_keep best
+    # refined; 0 = all. Table I at 20 trials: 4 the same per row as 0 (273 / 280), the alignment
+    # 0.87 of the time; 3 traded a free mug for a held one
+    turn_screen_keep: int = 4
     refine_keep: int = 4                       # starts refined past the first round (best by selection score)
     free_space_weight: float = 0.5             # selection: - w_v (rendered pixels in front of an observed surface)
     selection_color_weight: float = 1.0        # selection: + w (colour correlation, select.py), textured meshes only
@@ -158,6 +163,8 @@ class AlignConfig:
         if self.free_space_weight < 0 or self.selection_color_weight < 0 or self.selection_print_weight < 0:
             raise ValueError(f"free_space_weight, selection_color_weight and selection_print_weight must be >= 0, got "
                              f"{self.free_space_weight}, {self.selection_color_weight}, {self.selection_print_weight}")
+        if self.turn_screen_keep < 0:
+            raise ValueError(f"turn_screen_keep must be >= 0 (0 = every box-turn seed refined), got {self.turn_screen_keep}")
         if self.turn_steps < 2:
             raise ValueError(f"turn_steps must be >= 2 (box-turn seeds every 360/turn_steps deg), got {self.turn_steps}")
         if self.selection_color_source not in ("texture", "render"):
