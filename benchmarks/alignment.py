@@ -3,7 +3,7 @@
     .venv/bin/python benchmarks/alignment.py [--quick] [--trials N] [--seed S]
         [--out benchmarks/results/alignment.md] [--bop FOLDER ...] [--failures DIR]
         [--rows 'foam box:free' 'mug:held' ...] [--texture transferred|none] [--no-grasp]
-        [--second-view DEG]
+        [--second-view DEG] [--wrist-view]
 
 Rendered rows: for every object (the paper's mug, box, foam box, bottle, banana, cup
 and the library's / YCB stand-ins) and two conditions — free on the table, and held
@@ -26,8 +26,9 @@ twin builder does) — each trial:
    held rows tell the two-stage method the grasp (``grasp=``: the pads at the tool pose
    and the measured opening, as the twin builder does; ``--no-grasp``: not) and, with
    ``--second-view DEG``, show it the object again after the wrist turned DEG degrees
-   (:func:`wrist_turned_view`; ``align_two_stage(more_views=)``): a new condition, the
-   paper's rows are one view.
+   (:func:`wrist_turned_view`; ``align_two_stage(more_views=)``) and, with
+   ``--wrist-view``, the wrist camera's image of the same instant (:func:`wrist_camera_view`):
+   new conditions, the paper's rows are one view.
 
 Real rows (``--bop``): BOP-like frame folders (:mod:`drake_twin.twin.bop`), aligned
 with the frame's own mesh (the true model: no generation error).
@@ -255,6 +256,17 @@ def wrist_turned_view(world, X_WO: np.ndarray, grasp: GraspContact, degrees: flo
     return MovedView(Observation(rendered.mask("target"), rendered.view), X_moved, exclude), X_moved @ X_WO
 
 
+def wrist_camera_view(world, exclude, rng: np.random.Generator) -> MovedView:
+    """The held object as the arm's wrist camera sees it at the same instant (the scenario's
+    wrist camera, rigid on the tool frame: ~10 cm from the object, its image cut by the
+    object): a second view with no motion (``X_moved`` the identity), the robot's points
+    removed by the same ``exclude`` function."""
+    from drake_twin.world import render_camera
+
+    rendered = render_camera(world, "wrist", rng=rng)
+    return MovedView(Observation(rendered.mask("target"), rendered.view), np.eye(4), exclude)
+
+
 def _errors(result, X_WO: np.ndarray, c_O, extent, points, sym, elapsed) -> dict:
     e = pose_errors(similarity_of_true_model(result.X_WO, result.scale, c_O, extent), X_WO, points, sym, center_O=c_O)
     return {"ok": e.mssd_ok(MSSD_FRACTION), "mssd": e.mssd / e.diameter, "add": e.add, "adds": e.adds,
@@ -287,13 +299,15 @@ def align_both(mesh_G, obs, X_WO, c_O, extent, points, sym, *, seed: int, exclud
 
 def run_row(library: str, grasped: bool, trials: int, seed: int, failures: list | None = None, *,
             texture: bool = True, config: AlignConfig | None = None, grasp: bool = True,
-            second_view: float | None = None) -> dict:
+            second_view: float | None = None, wrist_view: bool = False) -> dict:
     """One Table I row. ``grasp``: held rows tell the two-stage method the gripper's pads
     and opening (``align_two_stage(grasp=)``); False: the pad-contact prior off.
     ``second_view`` (degrees, held rows): the two-stage method also sees the object after
     the wrist turned that far (:func:`wrist_turned_view`, its noise from its own generator,
-    so the trial's other draws are the one-view row's); a second view that shows fewer
-    than 200 of the object's pixels is left out (counted)."""
+    so the trial's other draws are the one-view row's); ``wrist_view`` (held rows): it also
+    sees the wrist camera's image of the same instant (:func:`wrist_camera_view`, its noise
+    from its own generator too); a further view that shows fewer than 200 of the object's
+    pixels is left out (counted)."""
     from drake_twin.world import build_world, load_scenario
 
     world = build_world(load_scenario(_scenario(library, grasped)))
@@ -326,6 +340,14 @@ def run_row(library: str, grasped: bool, trials: int, seed: int, failures: list 
         if texture:
             mesh_G = transfer_texture(mesh_G, true_mesh, c_G, extent, rng)
         more_views = []
+        if grasped and wrist_view:  # before the wrist turns for a second view
+            moved = wrist_camera_view(world, exclude, np.random.default_rng([seed, trial, zlib.crc32(library.encode()),
+                                                                             1, 3]))
+            seen = moved.observation.mask & np.isfinite(moved.observation.view.depth)
+            if np.count_nonzero(seen) >= 200:
+                more_views.append(moved)
+            else:
+                results["one_view"] += 1
         if grasped and second_view:
             moved, _ = wrist_turned_view(world, X_WO, contact, second_view,
                                          np.random.default_rng([seed, trial, zlib.crc32(library.encode()), 1, 2]))
@@ -437,6 +459,8 @@ def main(argv=None) -> int:
     parser.add_argument("--second-view", type=float, default=None, metavar="DEG",
                         help="held rows: the two-stage method also sees the object after the wrist turned DEG "
                              "degrees (a second view; default: one view)")
+    parser.add_argument("--wrist-view", action="store_true",
+                        help="held rows: the two-stage method also sees the wrist camera's image of the same instant")
     parser.add_argument("--rows", nargs="*", default=None, metavar="NAME:free|held",
                         help="only these rows, e.g. 'foam box:free' 'mug:held' (default: all)")
     args = parser.parse_args(argv)
@@ -460,11 +484,13 @@ def main(argv=None) -> int:
         condition = "held (Gen3 Lite)" if grasped else "free"
         if grasped and args.second_view:
             condition += f", 2nd view wrist {args.second_view:g} deg"
+        if grasped and args.wrist_view:
+            condition += ", + wrist camera"
         if library not in available:
             lines.append(f"| {name} | {condition} | – | skipped: '{library}' needs ../shared/data |")
             continue
         res = run_row(library, grasped, trials, args.seed, failures, texture=args.texture == "transferred",
-                      config=config, grasp=args.grasp, second_view=args.second_view)
+                      config=config, grasp=args.grasp, second_view=args.second_view, wrist_view=args.wrist_view)
         paper = "–" if paper2 is None else f"{paper2} / {paperd}"
         lines.append(table_line(f"{name} ({library}, {SYMMETRY[library]})", condition, res, paper))
         plotted.append((name, condition.split()[0], (summary(res["two_stage"])["rate"], summary(res["direct"])["rate"]),

@@ -206,6 +206,41 @@ def test_a_second_view_tells_the_hidden_handle(meshes):
     assert abs(result.scale / scale - 1.0) < SCALE_TOL
 
 
+def test_the_bbox_scale_of_several_views_is_each_views_own():
+    """``pipeline._bbox_scale``: with several views each view's observed cloud is thinned to
+    the same ratio of observed to model points before the clouds' bbox ratio is taken. A
+    close wrist camera returns ~30x the points of the base camera's image while the model's
+    crops render alike counts in both: unthinned, the concatenated clouds' percentile extents
+    compare mostly one view's observation with both views' model (on Table I's held mug the
+    wrist camera's view took the scale to 0.77 of the truth and the alignment from 17 to 1 of
+    20 trials). Here a box's whole top face seen by one view and a patch at its end by the
+    other, 30x denser, the observed clouds 1.2x the model's: thinned, the factor is 1.2
+    (within the 2-98 % extents' error of a few hundred points, ~2 %); unthinned it is the
+    patch's extent against the face's. One view: the plain ratio."""
+    from drake_twin.twin.align import pipeline as P
+    from drake_twin.twin.align.refine import bbox_scale_ratio
+
+    rng = np.random.default_rng(0)
+
+    def patch(lo, hi, n: int) -> np.ndarray:
+        return rng.uniform(lo, hi, (n, 3))
+
+    top = ([-0.05, -0.03, 0.02], [0.05, 0.03, 0.02])  # the 10 x 6 cm top face of a 4 cm high box
+    end = ([0.03, -0.03, -0.02], [0.05, 0.03, 0.02])  # the last 2 cm of it, all sides
+    model = [patch(*top, 800), patch(*end, 800)]
+    observed = [1.2 * patch(*top, 200), 1.2 * patch(*end, 6000)]
+    views = [P._View(None, None, None, observed[0]), P._View(None, None, np.eye(4), observed[1])]
+    thinned = P._bbox_scale(model, views, np.concatenate(observed))
+    assert abs(thinned - 1.2) < 0.03, thinned
+    unthinned = bbox_scale_ratio(np.concatenate(model), np.concatenate(observed))
+    assert unthinned < 1.0, unthinned  # the dense patch's extents against the face's and the patch's
+    # views of alike densities keep every point: the plain ratio of the concatenated clouds
+    alike = [P._View(None, None, None, observed[0]), P._View(None, None, np.eye(4), 1.2 * model[1][:200])]
+    assert P._bbox_scale(model, alike, None) == bbox_scale_ratio(np.concatenate(model),
+                                                                 np.concatenate([observed[0], 1.2 * model[1][:200]]))
+    assert P._bbox_scale(model[:1], views[:1], observed[0]) == bbox_scale_ratio(model[0], observed[0])  # one view
+
+
 def test_moved_view_needs_a_rigid_motion(meshes):
     from drake_twin.twin.align import MovedView
 

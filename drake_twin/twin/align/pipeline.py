@@ -122,6 +122,7 @@ class _View:
     crop: CropView
     crop_hi: CropView
     X_moved: np.ndarray | None = None
+    p_W: np.ndarray | None = None  # the observed cloud in the first view's world (several views only)
 
     def pose(self, X_WO: np.ndarray) -> np.ndarray:
         return X_WO if self.X_moved is None else self.X_moved @ X_WO
@@ -135,12 +136,36 @@ def _as_views(views) -> list:
     return [_View(views, views)] if isinstance(views, CropView) else views
 
 
+def _model_clouds(renderer: MeshRenderer, views: list, X_WO: np.ndarray, scale: float, radius_O: float,
+                  config: AlignConfig) -> list:
+    """The model's visible partial cloud (:func:`_model_partial`) in each view's
+    full-resolution crop, in the first view's world."""
+    return [v.to_first(_model_partial(renderer, v.crop_hi, v.pose(X_WO), scale, radius_O, config)[0]) for v in views]
+
+
 def _model_cloud(renderer: MeshRenderer, views: list, X_WO: np.ndarray, scale: float, radius_O: float,
                  config: AlignConfig) -> np.ndarray:
-    """The model's visible partial cloud (:func:`_model_partial`) in every view's
-    full-resolution crop, in the first view's world: what the registration moves."""
-    clouds = [v.to_first(_model_partial(renderer, v.crop_hi, v.pose(X_WO), scale, radius_O, config)[0]) for v in views]
+    """All views' model clouds (:func:`_model_clouds`) as one: what the registration moves."""
+    clouds = _model_clouds(renderer, views, X_WO, scale, radius_O, config)
     return clouds[0] if len(clouds) == 1 else np.concatenate(clouds)
+
+
+def _bbox_scale(clouds: list, views: list, p_WP: np.ndarray) -> float:
+    """The bbox scale factor of the model's clouds ``clouds`` (one per view) onto the observed
+    (:func:`bbox_scale_ratio`; with several views the observed clouds ``views[k].p_W``).
+    With several views, each view's observed cloud is thinned by a stride first so that all
+    views have the same ratio of observed to model points: the concatenated clouds' percentile
+    extents weigh each view by its point count, and a close wrist camera returns ~30x the
+    points of the base camera's image where the model's crops render alike counts in both (on
+    Table I's held mug its view took the scale to 0.77 of the truth). Views of one camera keep
+    stride 1: the concatenated ratio as before (the geometric mean of per-view ratios instead
+    lost a held mug and a foam brick of the wrist-turned second view's 20 each)."""
+    if len(clouds) == 1:
+        return bbox_scale_ratio(clouds[0], p_WP)
+    density = [len(v.p_W) / max(len(c), 1) for c, v in zip(clouds, views)]
+    least = min(d for d in density if d > 0) if any(d > 0 for d in density) else 1.0
+    observed = [v.p_W[:: max(int(round(d / least)), 1)] for v, d in zip(views, density)]
+    return bbox_scale_ratio(np.concatenate(clouds), np.concatenate(observed))
 
 
 def _mean(scores: list) -> float:
@@ -185,11 +210,12 @@ def _refine(renderer: MeshRenderer, views, p_WP, X_WO: np.ndarray, scale: float,
     X_WO = X_WO.copy()
     best_score = -np.inf
     for round_ in range(config.refine_rounds):
-        p_model = _model_cloud(renderer, views, X_WO, scale, radius_O, config)
+        clouds = _model_clouds(renderer, views, X_WO, scale, radius_O, config)
+        p_model = clouds[0] if len(clouds) == 1 else np.concatenate(clouds)
         if len(p_model) < 30:
             raise AlignmentError("the model's rendered partial cloud is (almost) empty at the coarse pose")
         if not keep_scale:
-            k = float(np.clip(bbox_scale_ratio(p_model, p_WP), 0.7, 1.4))
+            k = float(np.clip(_bbox_scale(clouds, views, p_WP), 0.7, 1.4))
             m = p_model.mean(axis=0)
             X_WO[:3, 3] = m + k * (X_WO[:3, 3] - m)
             scale *= k
@@ -260,7 +286,7 @@ def _screen_turns(renderer: MeshRenderer, views: list, target: TargetCloud, turn
     Table I's mugs the turn that refines to the truth ranked 5th-8th of the 8 best (free 4 /
     18, held 0: 1.35 / 1.27 / 1.35 against 1.54-1.80). Refining the fully refined starts
     from the cheap poses instead lost two held mugs (11, 12) that the turns themselves keep."""
-    coarse_views = [_View(v.crop, v.crop, v.X_moved) for v in views]
+    coarse_views = [dataclasses.replace(v, crop_hi=v.crop) for v in views]
     cheap = dataclasses.replace(config, refine_rounds=1, icp_iterations=config.axis_spin_screen_iterations)
     screened = []
     for X_WO, scale in turns:
@@ -386,7 +412,7 @@ def align_two_stage(mesh: trimesh.Trimesh, observation: Observation, config: Ali
     crop_hi = make_crop(obs, p_WP, config.refine_render_size, config.crop_margin, exclude_fn,
                         dropout_px=config.occluder_dropout_px)
     voxel = auto_voxel(p_WP, config)
-    views, observed = [_View(crop, crop_hi)], [p_WP]
+    views, observed = [_View(crop, crop_hi, None, p_WP if more_views else None)], [p_WP]
     for moved in more_views:
         moved_exclude = as_exclude_fn(moved.exclude_fn)
         obs_k, p_k = _observed_cloud(moved.observation, moved_exclude)
@@ -394,7 +420,8 @@ def align_two_stage(mesh: trimesh.Trimesh, observation: Observation, config: Ali
                                      dropout_px=config.occluder_dropout_px),
                            make_crop(obs_k, p_k, config.refine_render_size, config.crop_margin, moved_exclude,
                                      dropout_px=config.occluder_dropout_px), moved.X_moved))
-        observed.append(views[-1].to_first(p_k))
+        views[-1] = dataclasses.replace(views[-1], p_W=views[-1].to_first(p_k))
+        observed.append(views[-1].p_W)
     # the observed clouds (in the first view's world) downsampled once per voxel for every registration below
     target = TargetCloud(p_WP if len(observed) == 1 else np.concatenate(observed))
     # Refine the best few distinct hypotheses fully, and the best one turned about its
