@@ -154,15 +154,11 @@ def test_bad_axis_spin_settings_are_clear_errors():
     assert dataclasses.replace(AlignConfig(), axis_spin_steps=0).axis_spin_steps == 0
 
 
-def test_the_screen_ranks_turns_by_their_refined_score():
-    """``pipeline._screen_turns``: turns of the synthetic mug about its body axis (handle in
-    view) come back unchanged — the cheap refinement only ranks them — with the two 15
-    degrees either side of the truth first: their cheap ICP brings them within ~2 degrees
-    (measured 2.1 / 0.7; coarse-crop scores after it 0.93, the 90 / 180 degree turns 0.76 / 0.73)."""
+def _seen_mug():
+    """The synthetic mug (scale 0.12) standing turned 0.9 rad, handle in view, depth-observed
+    with 1 mm noise: ``(mesh, scale, X_WO, observation, config, [the pipeline's view of it])``."""
     from drake_twin.twin.align import pipeline as P
     from drake_twin.twin.align.coarse import make_crop
-    from drake_twin.twin.align.refine import TargetCloud, auto_voxel
-    from drake_twin.twin.render import MeshRenderer
     from test_align import observe as observe_depth
 
     mesh, scale = mug(), 0.12
@@ -171,6 +167,19 @@ def test_the_screen_ranks_turns_by_their_refined_score():
     config = AlignConfig()
     views = [P._View(make_crop(obs, obs.p_WP, config.render_size, config.crop_margin, None),
                      make_crop(obs, obs.p_WP, config.refine_render_size, config.crop_margin, None))]
+    return mesh, scale, X_WO, obs, config, views
+
+
+def test_the_screen_ranks_turns_by_their_refined_score():
+    """``pipeline._screen_turns``: turns of the synthetic mug about its body axis (handle in
+    view) come back unchanged — the cheap refinement only ranks them — with the two 15
+    degrees either side of the truth first: their cheap ICP brings them within ~2 degrees
+    (measured 2.1 / 0.7; coarse-crop scores after it 0.93, the 90 / 180 degree turns 0.76 / 0.73)."""
+    from drake_twin.twin.align import pipeline as P
+    from drake_twin.twin.align.refine import TargetCloud, auto_voxel
+    from drake_twin.twin.render import MeshRenderer
+
+    mesh, scale, X_WO, obs, config, views = _seen_mug()
     lo, hi = mesh.bounds
     radius_O = float(np.linalg.norm(hi - lo) / 2)
     (axis,), _ = _axes_of(mesh)
@@ -194,18 +203,11 @@ def test_the_box_turn_screen_ranks_the_turn_back_to_the_truth_first():
     the pipeline (spin off: 15 seeds about all three axes) ``turn_screen_keep`` 3 leaves 12
     unrefined, and both find the pose within 5 degrees."""
     from drake_twin.twin.align import pipeline as P
-    from drake_twin.twin.align.coarse import make_crop
     from drake_twin.twin.align.refine import TargetCloud, auto_voxel
     from drake_twin.twin.align.select import box_turn_seeds, turned
     from drake_twin.twin.render import MeshRenderer
-    from test_align import observe as observe_depth
 
-    mesh, scale = mug(), 0.12
-    X_WO = make_transform(rotation_from_rpy([0.0, 0.0, 0.9]), [0.0, 0.0, scale * HEIGHT / 2])
-    obs = observe_depth(mesh, X_WO, scale, np.random.default_rng(4)).validated()
-    config = AlignConfig()
-    views = [P._View(make_crop(obs, obs.p_WP, config.render_size, config.crop_margin, None),
-                     make_crop(obs, obs.p_WP, config.refine_render_size, config.crop_margin, None))]
+    mesh, scale, X_WO, obs, config, views = _seen_mug()
     lo, hi = mesh.bounds
     center_O, radius_O = (lo + hi) / 2, float(np.linalg.norm(hi - lo) / 2)
     upside_down = turned(X_WO, scale, center_O, np.array([1.0, 0.0, 0.0]), np.pi)

@@ -145,9 +145,9 @@ class SurfaceImage:
         return self._bary
 
     def seen(self) -> tuple[np.ndarray, np.ndarray]:
-        """``(face (N,), bary (N, 2))`` at the pixels with a finite depth, in row-major order
-        (``face[np.isfinite(depth)]``, ``bary[...]``), straight from a ray cast's hits: the
-        full-size images are not built."""
+        """``(face (N,), bary (N, 2))`` at the pixels the render saw (a finite depth as
+        rendered), in row-major order (``face[np.isfinite(depth)]``, ``bary[...]``), straight
+        from a ray cast's hits: the full-size images are not built."""
         if self._hits is None:
             seen = np.isfinite(self.depth)
             return self.face[seen], self.bary[seen]

@@ -143,11 +143,15 @@ def _model_clouds(renderer: MeshRenderer, views: list, X_WO: np.ndarray, scale: 
     return [v.to_first(_model_partial(renderer, v.crop_hi, v.pose(X_WO), scale, radius_O, config)[0]) for v in views]
 
 
+def _joined(clouds: list) -> np.ndarray:
+    """The clouds as one array (one view's as it is)."""
+    return clouds[0] if len(clouds) == 1 else np.concatenate(clouds)
+
+
 def _model_cloud(renderer: MeshRenderer, views: list, X_WO: np.ndarray, scale: float, radius_O: float,
                  config: AlignConfig) -> np.ndarray:
     """All views' model clouds (:func:`_model_clouds`) as one: what the registration moves."""
-    clouds = _model_clouds(renderer, views, X_WO, scale, radius_O, config)
-    return clouds[0] if len(clouds) == 1 else np.concatenate(clouds)
+    return _joined(_model_clouds(renderer, views, X_WO, scale, radius_O, config))
 
 
 def _bbox_scale(clouds: list, views: list, p_WP: np.ndarray) -> float:
@@ -162,9 +166,9 @@ def _bbox_scale(clouds: list, views: list, p_WP: np.ndarray) -> float:
     lost a held mug and a foam brick of the wrist-turned second view's 20 each)."""
     if len(clouds) == 1:
         return bbox_scale_ratio(clouds[0], p_WP)
+    # observed points per model point of each view (every observed cloud has >= 30 points)
     density = [len(v.p_W) / max(len(c), 1) for c, v in zip(clouds, views)]
-    least = min(d for d in density if d > 0) if any(d > 0 for d in density) else 1.0
-    observed = [v.p_W[:: max(int(round(d / least)), 1)] for v, d in zip(views, density)]
+    observed = [v.p_W[:: max(int(round(d / min(density))), 1)] for v, d in zip(views, density)]
     return bbox_scale_ratio(np.concatenate(clouds), np.concatenate(observed))
 
 
@@ -211,7 +215,7 @@ def _refine(renderer: MeshRenderer, views, p_WP, X_WO: np.ndarray, scale: float,
     best_score = -np.inf
     for round_ in range(config.refine_rounds):
         clouds = _model_clouds(renderer, views, X_WO, scale, radius_O, config)
-        p_model = clouds[0] if len(clouds) == 1 else np.concatenate(clouds)
+        p_model = _joined(clouds)
         if len(p_model) < 30:
             raise AlignmentError("the model's rendered partial cloud is (almost) empty at the coarse pose")
         if not keep_scale:
