@@ -340,22 +340,20 @@ def run_row(library: str, grasped: bool, trials: int, seed: int, failures: list 
         if texture:
             mesh_G = transfer_texture(mesh_G, true_mesh, c_G, extent, rng)
         more_views = []
+
+        def add_view(moved: MovedView) -> None:  # a view that shows too little is left out, counted
+            seen = moved.observation.mask & np.isfinite(moved.observation.view.depth)
+            if np.count_nonzero(seen) >= 200:
+                more_views.append(moved)
+            else:
+                results["one_view"] += 1
+
         if grasped and wrist_view:  # before the wrist turns for a second view
-            moved = wrist_camera_view(world, exclude, np.random.default_rng([seed, trial, zlib.crc32(library.encode()),
-                                                                             1, 3]))
-            seen = moved.observation.mask & np.isfinite(moved.observation.view.depth)
-            if np.count_nonzero(seen) >= 200:
-                more_views.append(moved)
-            else:
-                results["one_view"] += 1
+            add_view(wrist_camera_view(world, exclude, np.random.default_rng([seed, trial, zlib.crc32(library.encode()),
+                                                                              1, 3])))
         if grasped and second_view:
-            moved, _ = wrist_turned_view(world, X_WO, contact, second_view,
-                                         np.random.default_rng([seed, trial, zlib.crc32(library.encode()), 1, 2]))
-            seen = moved.observation.mask & np.isfinite(moved.observation.view.depth)
-            if np.count_nonzero(seen) >= 200:
-                more_views.append(moved)
-            else:
-                results["one_view"] += 1
+            add_view(wrist_turned_view(world, X_WO, contact, second_view,
+                                       np.random.default_rng([seed, trial, zlib.crc32(library.encode()), 1, 2]))[0])
         rows = align_both(mesh_G, Observation(mask, rendered.view), X_WO, c_G, extent, points, sym, seed=trial,
                           exclude=exclude, config=config, grasp=contact if grasp else None, more_views=more_views)
         for method, row in rows.items():

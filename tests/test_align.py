@@ -206,7 +206,7 @@ def test_a_second_view_tells_the_hidden_handle(meshes):
     assert abs(result.scale / scale - 1.0) < SCALE_TOL
 
 
-def test_the_bbox_scale_of_several_views_is_each_views_own():
+def test_the_bbox_scale_of_several_views_thins_the_denser_view():
     """``pipeline._bbox_scale``: with several views each view's observed cloud is thinned to
     the same ratio of observed to model points before the clouds' bbox ratio is taken. A
     close wrist camera returns ~30x the points of the base camera's image while the model's
