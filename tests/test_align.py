@@ -369,7 +369,7 @@ def test_flip_hypotheses_fix_the_mug_flip(meshes):
     with pytest.raises(ConfigError, match="free_space_weight, selection_color_weight and selection_print_weight "
                                           "must be >= 0"):
         load_config(AlignConfig, "free_space_weight: -0.5")
-    with pytest.raises(ConfigError, match="selection_print_weight must be >= 0, got 0.5, 1.0, -1.0"):
+    with pytest.raises(ConfigError, match="selection_print_weight must be >= 0, got 0.5, 0.5, -1.0"):
         load_config(AlignConfig, "selection_print_weight: -1.0")
 
 
@@ -503,9 +503,9 @@ def test_color_rejects_the_quarter_turned_brick():
     assert abs(view_score(depth(X_WO), crop, config) - view_score(depth(X_turned), crop, config)) < 0.05
     right = _selection_score(renderer, crop, X_WO, scale, radius, config)
     wrong = _selection_score(renderer, crop, X_turned, scale, radius, config)
-    # the holes correlate on the right pose only: measured 1.36 vs 0.93 (geometry 0.90 vs 0.91)
-    print("SEL", right, wrong)
-    assert right - wrong > 0.2, (right, wrong)
+    # the holes correlate on the right pose only: measured 1.14 vs 0.92 at selection_color_weight 0.5
+    # (geometry 0.90 vs 0.91; the texture agreements differ by ~0.44): a margin > 0.15 is the colour's
+    assert right - wrong > 0.15, (right, wrong)
     result = align_two_stage(mesh, observe_colored(mesh, X_WO, scale, np.random.default_rng(5)), config,
                              rng=np.random.default_rng(6))
     X_sym = [X_WO @ make_transform(rotation_from_axis_angle(axis, np.pi)) for axis in np.eye(3)] + [X_WO]
