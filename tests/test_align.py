@@ -511,3 +511,41 @@ def test_color_rejects_the_quarter_turned_brick():
     X_sym = [X_WO @ make_transform(rotation_from_axis_angle(axis, np.pi)) for axis in np.eye(3)] + [X_WO]
     dp, da = min((pose_errors(result.X_WO, X) for X in X_sym), key=lambda e: e[1])  # the box's half turns
     assert dp < POSITION_TOL and da < ANGLE_TOL, (dp, np.degrees(da))
+
+
+def test_refined_flips_bring_the_printed_face_into_the_set():
+    """``pipeline._refined_flips``: the printed brick's right pose turned 180 degrees about x
+    (holes on the hidden bottom face: the same geometry, so a first round can end there) is
+    the only refined pose; its half turns about the three box axes are screened and the
+    best refined once, and the best must have the holes up (its z axis within 3 degrees of
+    the truth's and its centre within 3 mm: one ICP round on a 1 mm-noise view; the print's
+    row of holes looks the same turned 180 degrees about z) and score above the hidden-print member by
+    more than 0.1 (the print's agreement, hue + half the grey print, at weight 0.5; geometry
+    alone within 0.05, as the quarter-turn test above measures; measured 1.3 mm, 0.2 degrees,
+    1.27 against 0.90). A mug-like mesh with a
+    near-symmetry axis gets none (its spin covers its turns): that is the pipeline's rule."""
+    from drake_twin.twin.align import pipeline as P
+    from drake_twin.twin.align.coarse import make_crop
+    from drake_twin.twin.align.refine import TargetCloud, auto_voxel
+    from drake_twin.twin.align.select import TextureSampler, turned
+
+    mesh, scale = printed_brick(), 0.0777
+    X_WO = make_transform(rotation_from_rpy([0.0, 0.0, 0.6]), [0.0, 0.0, scale * BRICK[2] / 2])
+    obs = observe_colored(mesh, X_WO, scale, np.random.default_rng(5)).validated()
+    config = dataclasses.replace(AlignConfig(), refine_rounds=1)
+    views = [P._View(make_crop(obs, obs.p_WP, config.render_size, config.crop_margin, None),
+                     make_crop(obs, obs.p_WP, config.refine_render_size, config.crop_margin, None))]
+    renderer, sampler = MeshRenderer(mesh), TextureSampler(mesh)
+    radius = float(np.linalg.norm(BRICK) / 2)
+    hidden = turned(X_WO, scale, np.zeros(3), [1.0, 0.0, 0.0], np.pi)
+    judge = P._judge(renderer, views, hidden, scale, radius, config, sampler)
+    found = P._refined_flips(renderer, views, TargetCloud(obs.p_WP), [(hidden, scale, judge)], np.zeros(3), radius,
+                             auto_voxel(obs.p_WP, config), config, np.random.default_rng(0), sampler)
+    assert len(found) == config.refined_flips
+    X, s, score = max(found, key=lambda r: r[2])
+    dp, _ = pose_errors(X, X_WO)
+    up = np.degrees(np.arccos(np.clip(X[:3, 2] @ X_WO[:3, 2], -1.0, 1.0)))
+    assert dp < 0.003 and up < 3.0, (dp, up)
+    assert score - judge > 0.1, (score, judge)
+    with pytest.raises(ValueError, match="refined_flips must be >= 0"):
+        AlignConfig(refined_flips=-1)

@@ -303,6 +303,31 @@ def _screen_turns(renderer: MeshRenderer, views: list, target: TargetCloud, turn
     return [(X, s) for _, X, s in screened]
 
 
+def _refined_flips(renderer: MeshRenderer, views: list, target: TargetCloud, refined: list, center_O: np.ndarray,
+                   radius_O: float, voxel: float, config: AlignConfig, rng: np.random.Generator, sampler) -> list:
+    """Refined poses ``(X_WO, scale, score)`` from every first-round pose of ``refined``
+    turned 180 degrees about each of its box axes, screened as the spin's turns are
+    (:func:`_screen_turns`) and the ``refined_flips`` best given one refinement round
+    (``config`` has one). A near-box object's half turns are its near-symmetries: the
+    first round reaches one member of such a family from each start, and only the print
+    tells the members apart, so every member of a family that made it into the set must
+    compete. The box-turn seeds turn the best COARSE hypothesis only; where that one is a
+    wrong quarter turn, no seed is the right member (Table I, seed 1, foam brick 0: the
+    right family's members in the set had its holes on the hidden face and lost to the
+    quarter turn 0.955 / 0.993; its half turn, holes up, 1.134)."""
+    flips = [(X, s) for X_WO, scale, _ in refined for X, s in
+             ((Xf, scale) for Xf in box_turn_seeds(X_WO, scale, center_O, quarter=False))]
+    found = []
+    for X_WO, scale in _screen_turns(renderer, views, target, flips, radius_O, voxel, config, rng, sampler)[
+            : config.refined_flips]:
+        try:
+            X, s, _ = _refine(renderer, views, target, X_WO, scale, radius_O, voxel, config, rng, ransac=False)
+        except AlignmentError:
+            continue
+        found.append((X, s, _judge(renderer, views, X, s, radius_O, config, sampler)))
+    return found
+
+
 def _grasp_scaled(renderer: MeshRenderer, views: list, target: TargetCloud, refined: list, points_O: np.ndarray,
                   center_O: np.ndarray, grasp: GraspContact, radius_O: float, voxel: float, config: AlignConfig,
                   rng: np.random.Generator, sampler) -> list:
@@ -464,6 +489,9 @@ def align_two_stage(mesh: trimesh.Trimesh, observation: Observation, config: Ali
             failures.append(str(exc))
             continue
         refined.append((X, s, _judge(renderer, views, X, s, radius_O, config, sampler)))
+    if config.refined_flips > 0 and config.flip_hypotheses and not axes and refined:
+        refined += _refined_flips(renderer, views, target, refined, center_O, radius_O, voxel, first_round, rng,
+                                  sampler)
     if grasp is not None and config.grasp_scale_tolerance > 0:
         refined += _grasp_scaled(renderer, views, target, refined, contact_points, center_O, grasp, radius_O, voxel,
                                  first_round, rng, sampler)

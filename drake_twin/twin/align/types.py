@@ -80,6 +80,10 @@ class AlignConfig:
     # refined; 0 = all. Table I at 20 trials: 4 the same per row as 0 (273 / 280), the alignment
     # 0.87 of the time; 3 traded a free mug for a held one
     turn_screen_keep: int = 4
+    # every first-round pose of a mesh without a near-symmetry axis (a box, a bottle) turned 180 deg about
+    # its box axes, screened (pipeline._screen_turns), the refined_flips best refined once: the print can only
+    # choose among a near-box's half-turned members that are in the set (pipeline._refined_flips); 0 = off
+    refined_flips: int = 2
     refine_keep: int = 4                       # starts refined past the first round (best by selection score)
     free_space_weight: float = 0.5             # selection: - w_v (rendered pixels in front of an observed surface)
     # selection: + w (colour correlation, select.py), textured meshes only. A generated texture is wrong in
@@ -168,6 +172,8 @@ class AlignConfig:
         if self.free_space_weight < 0 or self.selection_color_weight < 0 or self.selection_print_weight < 0:
             raise ValueError(f"free_space_weight, selection_color_weight and selection_print_weight must be >= 0, got "
                              f"{self.free_space_weight}, {self.selection_color_weight}, {self.selection_print_weight}")
+        if self.refined_flips < 0:
+            raise ValueError(f"refined_flips must be >= 0 (0 = no half turns of the refined poses), got {self.refined_flips}")
         if self.turn_screen_keep < 0:
             raise ValueError(f"turn_screen_keep must be >= 0 (0 = every box-turn seed refined), got {self.turn_screen_keep}")
         if self.turn_steps < 2:
