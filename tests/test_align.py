@@ -522,8 +522,7 @@ def test_refined_flips_bring_the_printed_face_into_the_set():
     row of holes looks the same turned 180 degrees about z) and score above the hidden-print member by
     more than 0.1 (the print's agreement, hue + half the grey print, at weight 0.5; geometry
     alone within 0.05, as the quarter-turn test above measures; measured 1.3 mm, 0.2 degrees,
-    1.27 against 0.90). A mug-like mesh with a
-    near-symmetry axis gets none (its spin covers its turns): that is the pipeline's rule."""
+    1.27 against 0.90)."""
     from drake_twin.twin.align import pipeline as P
     from drake_twin.twin.align.coarse import make_crop
     from drake_twin.twin.align.refine import TargetCloud, auto_voxel
@@ -539,8 +538,8 @@ def test_refined_flips_bring_the_printed_face_into_the_set():
     radius = float(np.linalg.norm(BRICK) / 2)
     hidden = turned(X_WO, scale, np.zeros(3), [1.0, 0.0, 0.0], np.pi)
     judge = P._judge(renderer, views, hidden, scale, radius, config, sampler)
-    found = P._refined_flips(renderer, views, TargetCloud(obs.p_WP), [(hidden, scale, judge)], np.zeros(3), radius,
-                             auto_voxel(obs.p_WP, config), config, np.random.default_rng(0), sampler)
+    found = P._refined_flips(renderer, views, TargetCloud(obs.p_WP), [(hidden, scale, judge)], [0, 1, 2], np.zeros(3),
+                             radius, auto_voxel(obs.p_WP, config), config, np.random.default_rng(0), sampler)
     assert len(found) == config.refined_flips
     X, s, score = max(found, key=lambda r: r[2])
     dp, _ = pose_errors(X, X_WO)
@@ -549,3 +548,15 @@ def test_refined_flips_bring_the_printed_face_into_the_set():
     assert score - judge > 0.1, (score, judge)
     with pytest.raises(ValueError, match="refined_flips must be >= 0"):
         AlignConfig(refined_flips=-1)
+
+
+def test_half_turn_axes_are_a_boxs_three_and_none_of_an_l_block():
+    """``spin.half_turn_axes``: which half turns ``_refined_flips`` tries. The brick maps onto
+    itself turned 180 degrees about each box axis (residual ~1 x the sampling's spacing);
+    the asymmetric L-block about none (no proper rotation maps it to itself)."""
+    from drake_twin.twin.align.spin import half_turn_axes
+
+    for mesh, expected in ((trimesh.creation.box(BRICK), [0, 1, 2]), (l_block(), [])):
+        points = np.asarray(trimesh.sample.sample_surface(mesh, 3000, seed=0)[0])
+        lo, hi = mesh.bounds
+        assert half_turn_axes(points, (lo + hi) / 2, tolerance=2.0) == expected

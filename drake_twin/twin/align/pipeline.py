@@ -29,7 +29,7 @@ from drake_twin.twin.align.coarse import (CropView, coarse_search, crop_points, 
 from drake_twin.twin.align.prefilter import surface_samples
 from drake_twin.twin.align.refine import TargetCloud, auto_voxel, bbox_scale_ratio, evaluate, register, sorted_extents
 from drake_twin.twin.align.rotations import elongation, principal_axis_rotations, super_fibonacci_rotations
-from drake_twin.twin.align.spin import spin_search, symmetry_axes
+from drake_twin.twin.align.spin import half_turn_axes, spin_search, symmetry_axes
 from drake_twin.twin.align.select import (TextureSampler, box_turn_seeds, color_agreement, texture_agreement,
                                           view_score)
 from drake_twin.twin.align.types import (AlignConfig, AlignmentError, AlignmentResult, MovedView, Observation,
@@ -303,10 +303,13 @@ def _screen_turns(renderer: MeshRenderer, views: list, target: TargetCloud, turn
     return [(X, s) for _, X, s in screened]
 
 
-def _refined_flips(renderer: MeshRenderer, views: list, target: TargetCloud, refined: list, center_O: np.ndarray,
-                   radius_O: float, voxel: float, config: AlignConfig, rng: np.random.Generator, sampler) -> list:
+def _refined_flips(renderer: MeshRenderer, views: list, target: TargetCloud, refined: list, flip_axes: list,
+                   center_O: np.ndarray, radius_O: float, voxel: float, config: AlignConfig, rng: np.random.Generator,
+                   sampler) -> list:
     """Refined poses ``(X_WO, scale, score)`` from every first-round pose of ``refined``
-    turned 180 degrees about each of its box axes, screened as the spin's turns are
+    turned 180 degrees about each of its box axes ``flip_axes`` (those whose half turn is a
+    near-symmetry of the mesh, :func:`~drake_twin.twin.align.spin.half_turn_axes`),
+    screened as the spin's turns are
     (:func:`_screen_turns`) and the ``refined_flips`` best given one refinement round
     (``config`` has one). A near-box object's half turns are its near-symmetries: the
     first round reaches one member of such a family from each start, and only the print
@@ -316,7 +319,7 @@ def _refined_flips(renderer: MeshRenderer, views: list, target: TargetCloud, ref
     right family's members in the set had its holes on the hidden face and lost to the
     quarter turn 0.955 / 0.993; its half turn, holes up, 1.134)."""
     flips = [(X, s) for X_WO, scale, _ in refined for X, s in
-             ((Xf, scale) for Xf in box_turn_seeds(X_WO, scale, center_O, quarter=False))]
+             ((Xf, scale) for Xf in box_turn_seeds(X_WO, scale, center_O, quarter=False, axes=flip_axes))]
     found = []
     for X_WO, scale in _screen_turns(renderer, views, target, flips, radius_O, voxel, config, rng, sampler)[
             : config.refined_flips]:
@@ -489,9 +492,12 @@ def align_two_stage(mesh: trimesh.Trimesh, observation: Observation, config: Ali
             failures.append(str(exc))
             continue
         refined.append((X, s, _judge(renderer, views, X, s, radius_O, config, sampler)))
-    if config.refined_flips > 0 and config.flip_hypotheses and not axes and refined:
-        refined += _refined_flips(renderer, views, target, refined, center_O, radius_O, voxel, first_round, rng,
-                                  sampler)
+    flip_axes = []  # box axes whose half turn is a near-symmetry (a box: all three, a bottle: its long one)
+    if config.refined_flips > 0 and config.flip_hypotheses and not axes and points_O is not None:
+        flip_axes = half_turn_axes(points_O[:3000], center_O, tolerance=config.axis_spin_tolerance)
+    if flip_axes and refined:
+        refined += _refined_flips(renderer, views, target, refined, flip_axes, center_O, radius_O, voxel, first_round,
+                                  rng, sampler)
     if grasp is not None and config.grasp_scale_tolerance > 0:
         refined += _grasp_scaled(renderer, views, target, refined, contact_points, center_O, grasp, radius_O, voxel,
                                  first_round, rng, sampler)

@@ -29,7 +29,7 @@ from scipy.spatial import cKDTree
 
 from drake_twin.geometry import make_transform, rotation_from_axis_angle
 
-__all__ = ["SymmetryAxis", "symmetry_axes", "spin_about", "spin_search"]
+__all__ = ["SymmetryAxis", "symmetry_axes", "half_turn_axes", "spin_about", "spin_search"]
 
 
 @dataclass(frozen=True)
@@ -82,6 +82,22 @@ def symmetry_axes(points_O: np.ndarray, center_O: np.ndarray, radius_O: float, *
         if best <= tolerance * floor:
             found.append(SymmetryAxis(axis, best_point, best / floor))
     return found
+
+
+def half_turn_axes(points_O: np.ndarray, center_O: np.ndarray, *, tolerance: float, quantile: float = 0.75) -> list[int]:
+    """Indices of the box axes of a unit mesh about which a 180-degree turn through the box
+    centre ``center_O`` is a near-symmetry: the ``quantile`` of the turned half of the
+    surface samples ``points_O (N, 3)`` to the other half within ``tolerance`` times the
+    sampling's own (as :func:`symmetry_axes`, at half a turn). Table I's generated meshes,
+    residual over the floor about x / y / z: boxes 1.06-1.58 on every axis, the mustard
+    bottle 1.13 about its long axis (4.3 about the others), the banana 7.6-20, the mug 2.7-5."""
+    points_O = np.asarray(points_O, dtype=float)
+    turned, queried = points_O[0::2], points_O[1::2]
+    tree = cKDTree(queried)
+    floor = max(float(np.quantile(tree.query(turned)[0], quantile)), 1e-12)
+    center_O = np.asarray(center_O, dtype=float)
+    return [a for a, axis in enumerate(np.eye(3))
+            if _turn_residual(turned, tree, axis, center_O, np.pi, quantile) <= tolerance * floor]
 
 
 def spin_about(X_WO: np.ndarray, scale: float, axis: SymmetryAxis, angle: float) -> np.ndarray:
