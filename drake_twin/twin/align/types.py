@@ -80,9 +80,10 @@ class AlignConfig:
     # refined; 0 = all. Table I at 20 trials: 4 the same per row as 0 (273 / 280), the alignment
     # 0.87 of the time; 3 traded a free mug for a held one
     turn_screen_keep: int = 4
-    # every first-round pose of a mesh without a near-symmetry axis (a box, a bottle) turned 180 deg about
-    # its box axes, screened (pipeline._screen_turns), the refined_flips best refined once: the print can only
-    # choose among a near-box's half-turned members that are in the set (pipeline._refined_flips); 0 = off
+    # every first-round pose of a mesh without a near-symmetry axis turned 180 deg about the box axes whose
+    # half turn is a near-symmetry (spin.half_turn_axes: a box's three, the mustard bottle's long one),
+    # screened (pipeline._screen_turns), the refined_flips best refined once: the print can only choose among
+    # a near-box's half-turned members that are in the set (pipeline._refined_flips); 0 = off
     refined_flips: int = 2
     refine_keep: int = 4                       # starts refined past the first round (best by selection score)
     free_space_weight: float = 0.5             # selection: - w_v (rendered pixels in front of an observed surface)
