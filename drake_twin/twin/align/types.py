@@ -90,7 +90,7 @@ class AlignConfig:
     # selection: + w (colour correlation, select.py), textured meshes only. A generated texture is wrong in
     # places (a thin wall's inside colour on the outside); at 1 its correlation outvoted the geometry's
     # handle on the mug (free 17, held 12: view 0.936 vs 0.911, print 0.41 vs 0.60). Table I at 20 trials:
-    # 0.5 is >= 1 on every row (273 -> 275 / 280), mug rows over seeds 0-2 108 against 100 of 120; 0.25
+    # 0.5 is >= 1 on every row (273 -> 274 / 280), mug rows over seeds 0-2 108 against 100 of 120; 0.25
     # lost held foam bricks (95 -> 85), whose quarter turns only the print tells apart
     selection_color_weight: float = 0.5
     selection_print_weight: float = 0.5        # texture source: weight of the grey print against the hue's 1
