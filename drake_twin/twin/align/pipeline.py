@@ -271,12 +271,24 @@ def _axis_spins(renderer: MeshRenderer, views: list, target: TargetCloud, refine
             turns = [(X, scale) for X, _ in turns]
             if config.axis_spin_screen > config.axis_spin_keep:
                 turns = _screen_turns(renderer, views, target, turns, radius_O, voxel, config, rng, sampler)
-            for X, s in turns[: config.axis_spin_keep]:
-                try:
-                    X, s, _ = _refine(renderer, views, target, X, s, radius_O, voxel, one_round, rng, ransac=False)
-                except AlignmentError:
-                    continue
-                found.append((X, s, _judge(renderer, views, X, s, radius_O, config, sampler)))
+            found += _refined_once(renderer, views, target, turns[: config.axis_spin_keep], radius_O, voxel, one_round,
+                                   config, rng, sampler)
+    return found
+
+
+def _refined_once(renderer: MeshRenderer, views: list, target: TargetCloud, poses: list, radius_O: float,
+                  voxel: float, one_round: AlignConfig, config: AlignConfig, rng: np.random.Generator,
+                  sampler) -> list:
+    """``poses`` ``[(X_WO, scale)]`` after one refinement round each (``one_round``: ICP only),
+    with their selection scores (``config``): ``[(X_WO, scale, score)]``, leaving out the
+    poses that render (almost) nothing."""
+    found = []
+    for X, s in poses:
+        try:
+            X, s, _ = _refine(renderer, views, target, X, s, radius_O, voxel, one_round, rng, ransac=False)
+        except AlignmentError:
+            continue
+        found.append((X, s, _judge(renderer, views, X, s, radius_O, config, sampler)))
     return found
 
 
@@ -308,27 +320,19 @@ def _refined_flips(renderer: MeshRenderer, views: list, target: TargetCloud, ref
                    sampler) -> list:
     """Refined poses ``(X_WO, scale, score)`` from every first-round pose of ``refined``
     turned 180 degrees about each of its box axes ``flip_axes`` (those whose half turn is a
-    near-symmetry of the mesh, :func:`~drake_twin.twin.align.spin.half_turn_axes`),
-    screened as the spin's turns are
-    (:func:`_screen_turns`) and the ``refined_flips`` best given one refinement round
-    (``config`` has one). A near-box object's half turns are its near-symmetries: the
+    near-symmetry of the mesh, :func:`~drake_twin.twin.align.spin.half_turn_axes`), screened
+    as the spin's turns are (:func:`_screen_turns`), and the ``refined_flips`` best given one
+    refinement round (``config`` has one). A near-box object's half turns are its near-symmetries: the
     first round reaches one member of such a family from each start, and only the print
     tells the members apart, so every member of a family that made it into the set must
     compete. The box-turn seeds turn the best COARSE hypothesis only; where that one is a
     wrong quarter turn, no seed is the right member (Table I, seed 1, foam brick 0: the
     right family's members in the set had its holes on the hidden face and lost to the
     quarter turn 0.955 / 0.993; its half turn, holes up, 1.134)."""
-    flips = [(X, s) for X_WO, scale, _ in refined for X, s in
-             ((Xf, scale) for Xf in box_turn_seeds(X_WO, scale, center_O, quarter=False, axes=flip_axes))]
-    found = []
-    for X_WO, scale in _screen_turns(renderer, views, target, flips, radius_O, voxel, config, rng, sampler)[
-            : config.refined_flips]:
-        try:
-            X, s, _ = _refine(renderer, views, target, X_WO, scale, radius_O, voxel, config, rng, ransac=False)
-        except AlignmentError:
-            continue
-        found.append((X, s, _judge(renderer, views, X, s, radius_O, config, sampler)))
-    return found
+    flips = [(X, scale) for X_WO, scale, _ in refined
+             for X in box_turn_seeds(X_WO, scale, center_O, quarter=False, axes=flip_axes)]
+    best = _screen_turns(renderer, views, target, flips, radius_O, voxel, config, rng, sampler)[: config.refined_flips]
+    return _refined_once(renderer, views, target, best, radius_O, voxel, config, config, rng, sampler)
 
 
 def _grasp_scaled(renderer: MeshRenderer, views: list, target: TargetCloud, refined: list, points_O: np.ndarray,
