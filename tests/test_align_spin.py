@@ -229,3 +229,29 @@ def test_the_box_turn_screen_ranks_the_turn_back_to_the_truth_first():
         assert np.degrees(rotation_angle(result.X_WO[:3, :3].T @ X_WO[:3, :3])) < 5.0
     with pytest.raises(ValueError, match="turn_screen_keep must be >= 0"):
         AlignConfig(turn_screen_keep=-1)
+
+
+def test_the_spins_of_two_families_are_screened_and_refined_together():
+    """``pipeline._axis_spins`` pools the turns of every family it spins before the screen:
+    two refined starts of the synthetic mug (handle in view) — upside down (listed with the
+    higher score, so it is spun first) and upright 60 degrees off about its body axis (the
+    right family) — give ``axis_spin_keep`` refined poses in all, not that many per family,
+    and the best of them is the truth within 3 degrees: the right family's turns outrank
+    the flipped one's in the pool (measured 0.08 deg)."""
+    from drake_twin.twin.align import pipeline as P
+    from drake_twin.twin.align.refine import TargetCloud, auto_voxel
+    from drake_twin.twin.align.select import turned
+    from drake_twin.twin.render import MeshRenderer
+
+    mesh, scale, X_WO, obs, config, views = _seen_mug()
+    lo, hi = mesh.bounds
+    center_O, radius_O = (lo + hi) / 2, float(np.linalg.norm(hi - lo) / 2)
+    (axis,), _ = _axes_of(mesh)
+    upside_down = turned(X_WO, scale, center_O, np.array([1.0, 0.0, 0.0]), np.pi)
+    refined = [(upside_down, scale, 0.9), (spin_about(X_WO, scale, axis, np.radians(60.0)), scale, 0.5)]
+    found = P._axis_spins(MeshRenderer(mesh), views, TargetCloud(obs.p_WP), refined, [axis], radius_O,
+                          auto_voxel(obs.p_WP, config), config, np.random.default_rng(0), None)
+    assert len(found) == config.axis_spin_keep == 3
+    X_best = max(found, key=lambda r: r[2])[0]
+    error = np.degrees(rotation_angle(X_best[:3, :3].T @ X_WO[:3, :3]))
+    assert error < 3.0, error

@@ -245,15 +245,18 @@ def _axis_spins(renderer: MeshRenderer, views: list, target: TargetCloud, refine
                 radius_O: float, voxel: float, config: AlignConfig, rng: np.random.Generator, sampler) -> list:
     """Refined poses ``(X_WO, scale, score)`` found by turning the ``axis_spin_top_k`` best
     of ``refined`` about the mesh's near-symmetry ``axes`` (:mod:`~drake_twin.twin.align.spin`):
-    the ``axis_spin_keep`` best turns by the selection score in the ``views``' coarse crops
-    (a quarter of the full resolution's pixels: a textured mug's score ~18 instead of ~38 ms
-    on the busy 2-core machine, session 8) — with ``axis_spin_screen``, the best of that many
-    after a cheap refinement (:func:`_screen_turns`) — each ICP-refined (the turn
-    puts a hidden handle where it may be; ICP fits what of it shows) and scored again. One
-    spin per family: a pose whose axis line lies where an already-spun pose's does (same
-    sense within 10 degrees, within a tenth of the radius) is a turn of it; its upside-down
-    flip is not."""
-    found, lines = [], []
+    the ``axis_spin_keep`` best turns of all the spins together by the selection score in the
+    ``views``' coarse crops (a quarter of the full resolution's pixels: a textured mug's score
+    ~18 instead of ~38 ms on the busy 2-core machine, session 8) — with ``axis_spin_screen``,
+    the best of that many after a cheap refinement (:func:`_screen_turns`) — each ICP-refined
+    (the turn puts a hidden handle where it may be; ICP fits what of it shows) and scored
+    again. One spin per family: a pose whose axis line lies where an already-spun pose's does
+    (same sense within 10 degrees, within a tenth of the radius) is a turn of it; its
+    upside-down flip is not. The spins' turns are pooled before the screen: on Table I's mugs
+    the second family's never won (0 of 40 trials, seed 0) and per spin they had cost as
+    many screens and refinements as the first's (pooled: the same poses on 160 mug and 80 cup
+    and soup can trials, seeds 0-2, at 0.85-0.9 of the alignment time)."""
+    lines, pooled = [], []
     one_round = dataclasses.replace(config, refine_rounds=1)
     for X_WO, scale, score in sorted(refined, key=lambda r: -r[2]):
         if len(lines) >= config.axis_spin_top_k * len(axes) or not np.isfinite(score):
@@ -265,15 +268,15 @@ def _axis_spins(renderer: MeshRenderer, views: list, target: TargetCloud, refine
                    and np.linalg.norm(np.cross(point - p, d)) < 0.1 * scale * radius_O for d, p in lines):
                 continue
             lines.append((direction, point))
-            turns = spin_search(lambda X: _judge(renderer, views, X, scale, radius_O, config, sampler, coarse=True),
-                                X_WO, scale, axis, config.axis_spin_steps,
-                                max(config.axis_spin_keep, config.axis_spin_screen))
-            turns = [(X, scale) for X, _ in turns]
-            if config.axis_spin_screen > config.axis_spin_keep:
-                turns = _screen_turns(renderer, views, target, turns, radius_O, voxel, config, rng, sampler)
-            found += _refined_once(renderer, views, target, turns[: config.axis_spin_keep], radius_O, voxel, one_round,
-                                   config, rng, sampler)
-    return found
+            pooled += [(score_, X, scale) for X, score_ in spin_search(
+                lambda X: _judge(renderer, views, X, scale, radius_O, config, sampler, coarse=True), X_WO, scale, axis,
+                config.axis_spin_steps, max(config.axis_spin_keep, config.axis_spin_screen))]
+    pooled.sort(key=lambda r: -r[0])  # stable: a tie keeps the better family's turn first
+    turns = [(X, s) for _, X, s in pooled[: max(config.axis_spin_keep, config.axis_spin_screen)]]
+    if config.axis_spin_screen > config.axis_spin_keep:
+        turns = _screen_turns(renderer, views, target, turns, radius_O, voxel, config, rng, sampler)
+    return _refined_once(renderer, views, target, turns[: config.axis_spin_keep], radius_O, voxel, one_round, config,
+                         rng, sampler)
 
 
 def _refined_once(renderer: MeshRenderer, views: list, target: TargetCloud, poses: list, radius_O: float,

@@ -137,7 +137,7 @@ class AlignConfig:
     axis_spin_steps: int = 24                  # 0 = off
     axis_spin_top_k: int = 2
     axis_spin_tolerance: float = 2.0           # measured: mug, cup, soup can body axes 1.06-1.20; every other box axis of Table I's objects >= 3.58
-    axis_spin_keep: int = 3                    # best turns of each spin (local maxima of the score) ICP-refined
+    axis_spin_keep: int = 3                    # best turns of all the spins together (local maxima of each spin's score) ICP-refined
     # ... the axis_spin_screen best turns (local maxima) first get a cheap ICP (coarse crop,
     # axis_spin_screen_iterations iterations) and are judged again; the axis_spin_keep best of them are
     # refined. An unrefined 15-deg turn's score ranks the right one 5th-8th of 8 on Table I's mugs
