@@ -36,7 +36,11 @@ with the frame's own mesh (the true model: no generation error).
 Errors (:func:`drake_twin.twin.bop.pose_errors`) of the estimated similarity (pose AND
 scale) applied to the true model against the true pose, modulo the object's
 symmetries (:data:`SYMMETRY`). Success: MSSD < 10 % of the model's diameter (BOP).
-ADD-S and the method's inlier RMSE are reported, never criteria.
+ADD-S and the method's inlier RMSE are reported, never criteria. So is the VSD (BOP's
+visible surface discrepancy, :func:`drake_twin.twin.bop.vsd`, tau 20 mm, delta 15 mm):
+the share of trials whose estimate is right as far as the camera could see (VSD < 0.3),
+and how many of the two-stage method's MSSD failures are such — a mug's hidden handle
+turned the wrong way — which no method can tell from that one view.
 """
 
 from __future__ import annotations
@@ -55,7 +59,7 @@ import trimesh
 
 from drake_twin.geometry import make_transform, rotation_from_axis_angle, rotation_from_quaternion
 from drake_twin.twin.align import AlignConfig, GraspContact, MovedView, Observation, align_direct, align_two_stage
-from drake_twin.twin.bop import load_bop_frame, model_points, pose_errors, symmetry_transforms
+from drake_twin.twin.bop import VSD_THRESHOLD, load_bop_frame, model_points, pose_errors, symmetry_transforms, vsd
 
 # Symmetry of each object about its bounding-box centre (drake_twin.twin.bop.SYMMETRY_KINDS):
 # cups / cans without a handle spin freely about O's z (a closed can also flips);
@@ -267,18 +271,45 @@ def wrist_camera_view(world, exclude, rng: np.random.Generator) -> MovedView:
     return MovedView(Observation(rendered.mask("target"), rendered.view), np.eye(4), exclude)
 
 
-def _errors(result, X_WO: np.ndarray, c_O, extent, points, sym, elapsed) -> dict:
-    e = pose_errors(similarity_of_true_model(result.X_WO, result.scale, c_O, extent), X_WO, points, sym, center_O=c_O)
+class VisibleSurface:
+    """The VSD (:func:`drake_twin.twin.bop.vsd`) of estimates of the TRUE model in one
+    camera ``view`` (its observed depth is the scene) against the model's true pose
+    ``X_WO``: the truth rendered once by ``renderer`` (a MeshRenderer of the true mesh),
+    each estimate when asked."""
+
+    def __init__(self, renderer, view, X_WO: np.ndarray):
+        self._renderer, self._view = renderer, view
+        self._gt = self._depth(np.asarray(X_WO, dtype=float))
+
+    def _depth(self, A: np.ndarray) -> np.ndarray:
+        """The true model at the similarity ``A`` (``p = A p_O``: ``k R`` and a translation)."""
+        from drake_twin.geometry import invert
+
+        k = float(np.linalg.norm(A[:3, 0]))
+        X = A.copy()
+        X[:3, :3] /= k
+        return self._renderer.render_depth(invert(X) @ self._view.X_WC, self._view.intrinsics, scale=k)
+
+    def __call__(self, A: np.ndarray) -> float:
+        """VSD of the estimate ``A`` (:func:`similarity_of_true_model`) against the truth."""
+        return vsd(self._depth(np.asarray(A, dtype=float)), self._gt, self._view.depth)
+
+
+def _errors(result, X_WO: np.ndarray, c_O, extent, points, sym, elapsed, visible: VisibleSurface | None = None) -> dict:
+    A = similarity_of_true_model(result.X_WO, result.scale, c_O, extent)
+    e = pose_errors(A, X_WO, points, sym, center_O=c_O)
     return {"ok": e.mssd_ok(MSSD_FRACTION), "mssd": e.mssd / e.diameter, "add": e.add, "adds": e.adds,
             "rot": e.rotation, "trans": e.translation, "rmse": result.rmse, "time": elapsed,
-            "coarse": result.timings.get("coarse", np.nan), "X_est": result.X_WO, "scale": result.scale}
+            "coarse": result.timings.get("coarse", np.nan), "X_est": result.X_WO, "scale": result.scale,
+            "vsd": np.nan if visible is None else visible(A)}
 
 
 def align_both(mesh_G, obs, X_WO, c_O, extent, points, sym, *, seed: int, exclude=None,
-               config: AlignConfig | None = None, grasp: GraspContact | None = None, more_views=()) -> dict:
+               config: AlignConfig | None = None, grasp: GraspContact | None = None, more_views=(),
+               visible: VisibleSurface | None = None) -> dict:
     """Both methods on one observation: ``{method: row}`` (a raised error is a failed row).
     ``grasp`` and ``more_views`` (held objects) go to the two-stage method only: the direct
-    baseline is the paper's, one view and no grasp."""
+    baseline is the paper's, one view and no grasp. ``visible``: each row's VSD too."""
     out = {}
     config = config or AlignConfig()
     for method, align in METHODS:
@@ -291,9 +322,9 @@ def align_both(mesh_G, obs, X_WO, c_O, extent, points, sym, *, seed: int, exclud
         except Exception as exc:  # a failure is a failed trial, recorded with its reason
             out[method] = {"ok": False, "mssd": np.inf, "add": np.inf, "adds": np.inf, "rot": np.inf,
                            "trans": np.inf, "rmse": np.nan, "time": time.perf_counter() - start,
-                           "coarse": np.nan, "error": str(exc)}
+                           "coarse": np.nan, "vsd": 1.0, "error": str(exc)}
             continue
-        out[method] = _errors(result, X_WO, c_O, extent, points, sym, time.perf_counter() - start)
+        out[method] = _errors(result, X_WO, c_O, extent, points, sym, time.perf_counter() - start, visible)
     return out
 
 
@@ -310,8 +341,11 @@ def run_row(library: str, grasped: bool, trials: int, seed: int, failures: list 
     pixels is left out (counted)."""
     from drake_twin.world import build_world, load_scenario
 
+    from drake_twin.twin.render import MeshRenderer
+
     world = build_world(load_scenario(_scenario(library, grasped)))
     true_mesh = trimesh.load(world.objects["target"].visual_mesh, force="mesh")
+    true_renderer = MeshRenderer(true_mesh)  # the VSD's renders of the true model
     V_O = np.asarray(true_mesh.vertices)
     points = model_points(true_mesh)
     c_O = (V_O.min(0) + V_O.max(0)) / 2
@@ -355,7 +389,8 @@ def run_row(library: str, grasped: bool, trials: int, seed: int, failures: list 
             add_view(wrist_turned_view(world, X_WO, contact, second_view,
                                        np.random.default_rng([seed, trial, zlib.crc32(library.encode()), 1, 2]))[0])
         rows = align_both(mesh_G, Observation(mask, rendered.view), X_WO, c_G, extent, points, sym, seed=trial,
-                          exclude=exclude, config=config, grasp=contact if grasp else None, more_views=more_views)
+                          exclude=exclude, config=config, grasp=contact if grasp else None, more_views=more_views,
+                          visible=VisibleSurface(true_renderer, rendered.view, X_WO))
         for method, row in rows.items():
             results[method].append(row)
         if failures is not None and not rows["two_stage"]["ok"] and "X_est" in rows["two_stage"]:
@@ -372,8 +407,11 @@ def run_bop(folder: pathlib.Path) -> tuple[str, dict]:
     c_O, extent = (lo + hi) / 2, float(np.max(hi - lo))
     mesh_G = trimesh.Trimesh((V_O - c_O) / extent, frame.mesh.faces, process=False)
     sym = symmetry_transforms(frame.symmetry, c_O)
+    from drake_twin.twin.render import MeshRenderer
+
     rows = align_both(mesh_G, Observation(frame.mask, frame.view), frame.X_WO, c_O, extent,
-                      model_points(frame.mesh), sym, seed=0)
+                      model_points(frame.mesh), sym, seed=0,
+                      visible=VisibleSurface(MeshRenderer(frame.mesh), frame.view, frame.X_WO))
     return frame.label, {m: [r] for m, r in rows.items()} | {"skipped": 0}
 
 
@@ -381,7 +419,11 @@ def summary(rows: list[dict]) -> dict:
     ok = [r for r in rows if r["ok"]]
     mean = lambda key, sel: float(np.mean([r[key] for r in sel])) if sel else float("nan")  # noqa: E731
     median = lambda key: float(np.median([r[key] for r in rows])) if rows else float("nan")  # noqa: E731
+    seen_ok = [r for r in rows if r.get("vsd", np.nan) < VSD_THRESHOLD]  # NaN (not measured) is not ok
     return {"n": len(rows), "rate": 100.0 * len(ok) / max(len(rows), 1), "mssd": median("mssd"),
+            "vsd_rate": 100.0 * len(seen_ok) / max(len(rows), 1) if any("vsd" in r for r in rows) else float("nan"),
+            "fails": len(rows) - len(ok), "hidden": sum(not r["ok"] for r in seen_ok),
+            "fail_vsd": sorted(r.get("vsd", np.nan) for r in rows if not r["ok"]),
             "add": median("add"), "adds": median("adds"), "rot": np.degrees(median("rot")), "trans": median("trans"),
             "rmse": mean("rmse", [r for r in rows if np.isfinite(r["rmse"])]), "time": mean("time", rows),
             "coarse": mean("coarse", [r for r in rows if np.isfinite(r["coarse"])])}
@@ -393,8 +435,9 @@ def _fmt(x, spec=".1f"):
 
 HEADER = ["| object | condition | trials | two-stage % | direct % | paper % | MSSD/diam median 2s / d | "
           "ADD / ADD-S median 2s (mm) | ADD / ADD-S median d (mm) | rot err median 2s / d (deg) | "
-          "trans err median 2s / d (mm) | RMSE 2s / d (mm) | time 2s (coarse) / d (s) |",
-          "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+          "trans err median 2s / d (mm) | RMSE 2s / d (mm) | time 2s (coarse) / d (s) | "
+          f"VSD < {VSD_THRESHOLD:g} % 2s / d (2s failures with it: their VSD) |",
+          "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
 
 
 def table_line(name, condition, res, paper) -> str:
@@ -408,7 +451,9 @@ def table_line(name, condition, res, paper) -> str:
             f"{_fmt(a['mssd'], '.3f')} / {_fmt(b['mssd'], '.3f')} | {_fmt(a['add'] * 1e3)} / {_fmt(a['adds'] * 1e3)} | "
             f"{_fmt(b['add'] * 1e3)} / {_fmt(b['adds'] * 1e3)} | {_fmt(a['rot'])} / {_fmt(b['rot'])} | "
             f"{_fmt(a['trans'] * 1e3)} / {_fmt(b['trans'] * 1e3)} | {_fmt(a['rmse'] * 1e3)} / {_fmt(b['rmse'] * 1e3)} | "
-            f"{_fmt(a['time'], '.2f')} ({_fmt(a['coarse'], '.2f')}) / {_fmt(b['time'], '.2f')} |")
+            f"{_fmt(a['time'], '.2f')} ({_fmt(a['coarse'], '.2f')}) / {_fmt(b['time'], '.2f')} | "
+            f"{_fmt(a['vsd_rate'])} / {_fmt(b['vsd_rate'])} ({a['hidden']} of {a['fails']}"
+            f"{': ' + ', '.join(_fmt(v, '.2f') for v in a['fail_vsd'][:4]) if a['fails'] else ''}) |")
 
 
 def plot(rows: list[tuple], path: pathlib.Path) -> pathlib.Path:
@@ -506,7 +551,9 @@ def main(argv=None) -> int:
         f"held rows {'with' if args.grasp else 'without'} the grasp (pads + opening), "
         f"{time.perf_counter() - start:.0f} s, load average {load:.1f} on {os.cpu_count()} cores at the end. "
         f"Success: MSSD < {MSSD_FRACTION * 100:.0f} % of the diameter (symmetry-aware); medians over all trials; "
-        f"RMSE is the method's inlier RMSE (mean). Not run: {NOT_AVAILABLE}.", "", *lines, ""])
+        f"RMSE is the method's inlier RMSE (mean); VSD: BOP's visible surface discrepancy of the estimate in the "
+        f"base camera (tau 20 mm, delta 15 mm), reported, never the criterion. Not run: {NOT_AVAILABLE}.", "",
+        *lines, ""])
     if args.failures and failures:
         write_failures(failures, args.failures)
     if args.out:

@@ -231,6 +231,16 @@ def test_table_line_counts_unreachable_held_trials():
     assert cells[3] == "1 (+2 unreachable)" and cells[4] == "100.0" and cells[5] == "0.0"  # exact counts
 
 
+def test_table_line_reports_the_vsd_share_and_the_failures_vsd():
+    """The VSD column: the share of trials under BOP's 0.3 per method, and of the two-stage
+    MSSD failures how many are under it, with their VSD values (exact counts)."""
+    row = {"ok": True, "mssd": 0.02, "add": 0.002, "adds": 0.001, "rot": 0.01, "trans": 0.001, "rmse": 0.002,
+           "time": 1.0, "coarse": 0.5, "vsd": 0.05}
+    two_stage = [row, dict(row, ok=False, vsd=0.12), dict(row, ok=False, vsd=0.4), row]
+    line = bench.table_line("mug", "held", {"two_stage": two_stage, "direct": [dict(row, vsd=0.5)], "skipped": 0}, "–")
+    assert line.split("|")[-2].strip() == "75.0 / 0.0 (1 of 2: 0.12, 0.40)"
+
+
 def test_speed_benchmark_draws_the_table_i_held_observations():
     """benchmarks/align_speed.py times the alignment on Table I's own observations: its held
     draw of a trial is the one alignment.run_row makes (same rng, same grasp samples)."""
@@ -295,3 +305,65 @@ def test_speed_benchmark_rejects_an_unknown_texture_choice(capsys):
         align_speed.main(["--texture", "painted"])
     assert exit_info.value.code == 2
     assert "invalid choice: 'painted' (choose from 'none', 'transferred')" in capsys.readouterr().err
+
+
+def test_vsd_counts_only_what_the_camera_could_see():
+    """``vsd`` on hand-made depth images (metres; NaN = no model / no return), exact
+    fractions of pixels: the same surface 0; 3 cm behind the truth (>= tau 2 cm) 1; a
+    difference behind an occluder nearer than both by more than delta 0 — the camera saw
+    the occluder there, not the object; a difference over a quarter of the silhouette 0.25;
+    no model anywhere 1."""
+    from drake_twin.twin.bop import vsd
+
+    gt = np.full((20, 20), np.nan)
+    gt[:, :10] = 0.50  # the object: the left half of the image
+    scene = np.where(np.isfinite(gt), gt, 1.0)  # the table behind it, 1 m away
+    assert vsd(gt, gt, scene) == 0.0
+    assert vsd(gt + 0.03, gt, scene) == 1.0
+    occluded = scene.copy()
+    occluded[:10] = 0.40  # an occluder in front of the top half of everything
+    est = gt.copy()
+    est[:10] += 0.03  # the estimate differs only behind it
+    assert vsd(est, gt, occluded) == 0.0
+    est = gt.copy()
+    est[:5] += 0.03  # differs in a quarter of the truth's (and its own) visible pixels
+    assert vsd(est, gt, scene) == 0.25
+    empty = np.full_like(gt, np.nan)
+    assert vsd(empty, empty, scene) == 1.0
+    with pytest.raises(BopError, match="three \\(H, W\\) depth images"):
+        vsd(gt, gt[:5], scene)
+    with pytest.raises(BopError, match="tau > 0"):
+        vsd(gt, gt, scene, tau=0.0)
+
+
+def test_a_hidden_handle_turned_the_wrong_way_fails_mssd_not_vsd():
+    """The benchmark's ``VisibleSurface`` (the true model rendered at the truth and at an
+    estimate in the trial's camera): a mug whose handle points straight away from the
+    camera, estimated with the handle turned 30 degrees about the body axis — still behind
+    the body — has an MSSD over twice BOP's 10 % of the diameter (the handle's tip moves
+    3.6 cm; MSSD 0.27 of it) and a VSD of almost 0 (measured 0.0008: the body's silhouette
+    is the same, the handle unseen either way). Turned into view (180 degrees, in front of the body) the handle
+    shows: VSD 0.125 (its pixels' depths 1.5-3 cm off the body's; a pixel share, so BOP's
+    0.3 still passes a part this small). The truth itself: VSD 0."""
+    from drake_twin.twin.render import MeshRenderer
+
+    body = trimesh.creation.cylinder(radius=0.04, height=0.1, sections=64)
+    handle = trimesh.creation.box([0.03, 0.012, 0.06], transform=make_transform(None, [0.055, 0.0, 0.0]))
+    mug = trimesh.util.concatenate([body, handle])
+    # the camera on -x, 45 cm away, level: the handle (+x) points away from it
+    X_WC = look_at([-0.45, 0.0, 0.05], [0.0, 0.0, 0.0])
+    intrinsics = CameraIntrinsics(320, 240, 300.0, 300.0, 160.0, 120.0)
+    renderer = MeshRenderer(mug)
+    scene = renderer.render_depth(invert(X_WC), intrinsics)
+    scene = np.where(np.isfinite(scene), scene, 2.0).astype(np.float32)  # a wall 2 m away behind it
+    view = CameraView(np.zeros((240, 320, 3), np.uint8), scene, CameraInfo(intrinsics, X_WC))
+    visible = bench.VisibleSurface(renderer, view, np.eye(4))
+    points, sym = model_points(mug), symmetry_transforms("none")
+    assert visible(np.eye(4)) == 0.0
+    vsds = {}
+    for degrees in (30.0, 180.0):
+        X = make_transform(rotation_from_axis_angle([0, 0, 1], np.radians(degrees)), np.zeros(3))
+        e = pose_errors(X, np.eye(4), points, sym)
+        assert e.mssd / e.diameter > 0.2, (degrees, e.mssd / e.diameter)
+        vsds[degrees] = visible(X)
+    assert vsds[30.0] < 0.02 and 0.08 < vsds[180.0] < 0.2, vsds

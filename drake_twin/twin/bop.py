@@ -10,6 +10,12 @@ Metrics (Hodaň et al., "BOP Challenge 2020 on 6D Object Localization", ECCVW 20
   long axis (the surfaces overlap), so it is reported, never a criterion.
 * rotation error modulo the symmetries (radians) and the translation error of the
   symmetry centre (the model's bounding-box centre, metres).
+* VSD — visible surface discrepancy (:func:`vsd`, BOP 2019's visibility masks): the
+  fraction of the pixels where either pose's model is visible in which the two disagree
+  (only one is visible, or their depths differ by ``tau`` or more). It judges a pose by
+  what the camera could see: a mug whose hidden handle is turned the wrong way has a
+  large MSSD and a small VSD. Reported beside MSSD, never the criterion here — it tells
+  a failure the view cannot reveal from one it could.
 
 Symmetries (:data:`SYMMETRY_KINDS`), about the bounding-box centre of the model in
 its frame O: ``none``; ``axial`` (continuous about O's z: a cup or can without a
@@ -50,7 +56,8 @@ from drake_twin.geometry import CameraIntrinsics, invert, make_transform, rotati
 from drake_twin.runtime.files import atomic_write_bytes, atomic_write_json
 
 __all__ = ["SYMMETRY_KINDS", "BopError", "PoseErrors", "symmetry_transforms", "model_points", "pose_errors",
-           "BopFrame", "load_bop_frame", "write_bop_frame"]
+           "visible_mask", "vsd", "VSD_TAU", "VSD_DELTA", "VSD_THRESHOLD", "BopFrame", "load_bop_frame",
+           "write_bop_frame"]
 
 SYMMETRY_KINDS = ("none", "axial", "axial_flip", "box", "cube")
 _UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001}
@@ -147,6 +154,42 @@ def pose_errors(X_est: np.ndarray, X_gt: np.ndarray, points_O: np.ndarray, symme
     translation = float(np.linalg.norm((X_est[:3, :3] @ c + X_est[:3, 3]) - (X_gt[:3, :3] @ c + X_gt[:3, 3])))
     return PoseErrors(mssd, float(np.linalg.norm(est - gt, axis=1).mean()), float(cKDTree(gt).query(est)[0].mean()),
                       rotation, translation, diameter)
+
+
+VSD_TAU, VSD_DELTA, VSD_THRESHOLD = 0.02, 0.015, 0.3  # metres, metres, fraction (BOP 2018's tau, delta; theta)
+
+
+def visible_mask(depth_model: np.ndarray, depth_scene: np.ndarray, delta: float = VSD_DELTA) -> np.ndarray:
+    """BOP 2019's visibility mask ``(H, W)`` bool: the pixels where the rendered model
+    (``depth_model``, NaN = no model) lies in front of the scene's surface or at most
+    ``delta`` behind it, or where the scene has no depth (``depth_scene`` NaN)."""
+    model = np.isfinite(depth_model)
+    with np.errstate(invalid="ignore"):
+        return model & (~np.isfinite(depth_scene) | (depth_model - depth_scene <= delta))
+
+
+def vsd(depth_est: np.ndarray, depth_gt: np.ndarray, depth_scene: np.ndarray, *, tau: float = VSD_TAU,
+        delta: float = VSD_DELTA) -> float:
+    """Visible surface discrepancy in [0, 1] of an estimate against the truth: the model
+    rendered at each (``depth_est``, ``depth_gt``: camera-z metres, NaN = no model, one
+    camera) seen in the scene ``depth_scene`` (the observed depth). With ``V_gt`` the
+    truth's :func:`visible_mask` and ``V_est`` the estimate's (plus the pixels where the
+    truth is visible and the estimate has a surface: an estimate is not excused by lying
+    behind its own object), the fraction of ``V_gt | V_est`` that is not in both or whose
+    depths differ by ``tau`` or more; 1 when neither is visible anywhere."""
+    shapes = {np.shape(depth_est), np.shape(depth_gt), np.shape(depth_scene)}
+    if len(shapes) != 1 or len(next(iter(shapes))) != 2:
+        raise BopError(f"vsd needs three (H, W) depth images of one camera, got shapes {sorted(shapes)}")
+    if not (tau > 0 and delta >= 0):
+        raise BopError(f"vsd needs tau > 0 and delta >= 0 (metres), got {tau}, {delta}")
+    visible_gt = visible_mask(depth_gt, depth_scene, delta)
+    visible_est = visible_mask(depth_est, depth_scene, delta) | (visible_gt & np.isfinite(depth_est))
+    union = visible_gt | visible_est
+    if not union.any():
+        return 1.0
+    both = visible_gt & visible_est
+    agree = np.count_nonzero(np.abs(depth_est[both] - depth_gt[both]) < tau)
+    return float(1.0 - agree / np.count_nonzero(union))
 
 
 @dataclass
