@@ -206,6 +206,28 @@ def test_a_second_view_tells_the_hidden_handle(meshes):
     assert abs(result.scale / scale - 1.0) < SCALE_TOL
 
 
+def test_a_hidden_handle_is_reported_ambiguous_and_a_handle_in_view_is_not(meshes):
+    """``AlignmentResult.selection_margin`` / ``ambiguous``: the mug with its handle behind
+    the body (one view) leaves a materially different refined pose — the handle elsewhere
+    behind the body, its surface > 10 % of the mesh's size from the chosen one's — scoring
+    within ``ambiguity_margin`` (0.05) of the chosen one (measured 0.005); with the handle in profile the best
+    different pose scores far lower (measured 0.137). The runner-up is that pose."""
+    mesh, scale = meshes["mug"], 0.1
+    away = -X_WC[:2, 3]  # the handle (mesh +x) points away from the camera, hidden by the body
+    hidden = make_transform(rotation_from_axis_angle([0, 0, 1], np.arctan2(away[1], away[0]) + 0.3), [0, 0, scale / 2])
+    seen = make_transform(rotation_from_axis_angle([0, 0, 1], np.arctan2(away[1], away[0]) + np.pi / 2),
+                          [0, 0, scale / 2])
+    results = {name: align_two_stage(mesh, observe(mesh, X, scale, np.random.default_rng(1)), AlignConfig(),
+                                     rng=np.random.default_rng(0)) for name, X in (("hidden", hidden), ("seen", seen))}
+    assert results["hidden"].ambiguous and results["hidden"].selection_margin < 0.05
+    assert not results["seen"].ambiguous and results["seen"].selection_margin > 0.1
+    runner = results["hidden"]
+    assert runner.X_WO_runner_up is not None and runner.scale_runner_up > 0
+    assert any(np.array_equal(runner.X_WO_runner_up, h[0]) for h in runner.hypotheses)
+    with pytest.raises(ValueError, match="distinct_fraction must be > 0"):
+        AlignConfig(distinct_fraction=0.0)
+
+
 def test_the_bbox_scale_of_several_views_thins_the_denser_view():
     """``pipeline._bbox_scale``: with several views each view's observed cloud is thinned to
     the same ratio of observed to model points before the clouds' bbox ratio is taken. A

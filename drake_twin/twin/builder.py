@@ -141,7 +141,8 @@ class Twin:
             a = self.alignment
             alignment = {"method": a.method, "scale": a.scale, "rmse": a.rmse, "fitness": a.fitness,
                          "coarse_score": a.coarse_score, "hypotheses_tried": a.hypotheses_tried,
-                         "timings": dict(a.timings)}
+                         "selection_margin": None if not np.isfinite(a.selection_margin) else a.selection_margin,
+                         "ambiguous": a.ambiguous, "timings": dict(a.timings)}
         return {
             "format": TWIN_FORMAT, "name": self.name, "label": self.label,
             "sdf": self.sdf_path.name, "mesh": str(self.mesh_path.relative_to(self.sdf_path.parent)),
@@ -356,6 +357,11 @@ def build_twin(view: CameraView, mask, label: str, config: TwinConfig | None = N
             alignment = align_direct(mesh, observation, config.align, rng=rng, exclude_fn=exclude_fn, X_WG=X_WG)
         X_WO, scale = alignment.X_WO, float(alignment.scale)
         mesh.apply_scale(scale)
+        if alignment.ambiguous:
+            log.warning("twin %r: the pose is ambiguous from this view (a materially different pose scores within "
+                        "%.3f of it, AlignConfig.ambiguity_margin %.3f); another view of the object would tell them "
+                        "apart (build_twin(more_views=...))", label, alignment.selection_margin,
+                        config.align.ambiguity_margin)
     timings["align"] = time.perf_counter() - t
 
     t = time.perf_counter()

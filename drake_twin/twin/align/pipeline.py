@@ -385,6 +385,32 @@ def _polish(renderer: MeshRenderer, views, target, X_WO: np.ndarray, scale: floa
     return (X, s) if polished >= score else (X_WO, scale)
 
 
+def _runner_up(refined: list, best: tuple, points_O: np.ndarray, radius_O: float,
+               fraction: float) -> tuple[float, tuple | None]:
+    """``(margin, runner-up)``: the score of the ``best`` ``(X_WO, scale, score)`` minus that of
+    the best of ``refined`` whose surface differs from the best's materially — the Hausdorff
+    distance of the two placements of the surface samples ``points_O`` (unit mesh) over
+    ``fraction`` of the mesh's bounding-box diagonal at the best's scale; ``(inf, None)``
+    when none does. A surface distance, not a point-to-point one: a cup turned about its
+    axis, or a box by a half turn, is the same shape where it stands (only the print could
+    tell), a mug with its handle elsewhere is not."""
+    from scipy.spatial import cKDTree
+
+    X_b, s_b, score_b = best
+    placed = points_O @ (s_b * X_b[:3, :3]).T + X_b[:3, 3]
+    tree = cKDTree(placed)
+    limit = fraction * 2.0 * radius_O * s_b
+    distinct = []
+    for X, s, score in refined:
+        other = points_O @ (s * X[:3, :3]).T + X[:3, 3]
+        if max(tree.query(other)[0].max(), cKDTree(other).query(placed)[0].max()) > limit:
+            distinct.append((X, s, score))
+    if not distinct:
+        return float("inf"), None
+    runner = max(distinct, key=lambda r: r[2])
+    return float(score_b - runner[2]), runner
+
+
 def align_two_stage(mesh: trimesh.Trimesh, observation: Observation, config: AlignConfig | None = None, *,
                     rng: np.random.Generator, exclude_fn=None, X_WG: np.ndarray | None = None,
                     renderer: MeshRenderer | None = None, features=None,
@@ -527,6 +553,9 @@ def align_two_stage(mesh: trimesh.Trimesh, observation: Observation, config: Ali
     refined = [(X, s, score - p) for (X, s, score), p in zip(refined, penalty)]
     X_WO, scale, score = max(refined, key=lambda r: r[2])
     _LOG.info("refine: %d hypotheses, re-rendered scores %s", len(refined), [round(r[2], 3) for r in refined])
+    if points_O is None:  # (a generator of its own: the caller's draws stay what they were)
+        points_O = surface_samples(mesh, 1000, np.random.default_rng(0))[0]
+    margin, runner = _runner_up(refined, (X_WO, scale, score), points_O[:1000], radius_O, config.distinct_fraction)
     if config.polish_rounds > 0:
         X_WO, scale = _polish(renderer, views, target, X_WO, scale, score, radius_O, voxel, config, rng, sampler,
                               contact_points, grasp)
@@ -537,7 +566,9 @@ def align_two_stage(mesh: trimesh.Trimesh, observation: Observation, config: Ali
     timings["total"] = time.perf_counter() - start
     X_GO = invert(np.asarray(X_WG, dtype=float)) @ X_WO if X_WG is not None else None
     return AlignmentResult(X_WO, float(scale), rmse, fitness, coarse.score, len(rotations), timings, X_GO,
-                           coarse.X_WO, coarse.scale, "two_stage", refined)
+                           coarse.X_WO, coarse.scale, "two_stage", refined, margin,
+                           None if runner is None else runner[0], None if runner is None else float(runner[1]),
+                           bool(margin < config.ambiguity_margin))
 
 
 def align_direct(mesh: trimesh.Trimesh, observation: Observation, config: AlignConfig | None = None, *,

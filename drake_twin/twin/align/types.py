@@ -150,6 +150,13 @@ class AlignConfig:
     # 0.070 at ~3x the cost, +0.3 s on a textured mug)
     polish_rounds: int = 1                     # 0 = off
     polish_voxel: float = 0.5
+    # the selection's margin (AlignmentResult.selection_margin): the chosen pose's score minus the best
+    # one among the refined poses that differ from it materially — the two placed surfaces lie more
+    # than distinct_fraction of the mesh's size apart (Hausdorff; the bounding-box diagonal); a margin
+    # below ambiguity_margin marks the result ambiguous (AlignmentResult.ambiguous): the one view
+    # barely told the two apart (a mug's hidden handle), and a second view would be worth taking
+    distinct_fraction: float = 0.1
+    ambiguity_margin: float = 0.05
 
     def __post_init__(self):
         if self.num_rotations < 1:
@@ -214,6 +221,9 @@ class AlignConfig:
                              f"{self.local_corrections}")
         if self.refine_rounds < 1 or self.ransac_iterations < 1 or self.icp_iterations < 1:
             raise ValueError("refine_rounds, ransac_iterations and icp_iterations must be >= 1")
+        if not self.distinct_fraction > 0 or self.ambiguity_margin < 0:
+            raise ValueError(f"distinct_fraction must be > 0 (of the mesh's size) and ambiguity_margin >= 0 (0 = never "
+                             f"ambiguous), got {self.distinct_fraction}, {self.ambiguity_margin}")
         if self.polish_rounds < 0 or not 0 < self.polish_voxel <= 1:
             raise ValueError(f"polish_rounds must be >= 0 (0 = off) and polish_voxel in (0, 1] of the registration "
                              f"voxel, got {self.polish_rounds}, {self.polish_voxel}")
@@ -280,6 +290,13 @@ class AlignmentResult:
     # every refined start as (X_WO, scale, selection score), in the order tried: what the
     # selection chose among (diagnostics; empty for the direct baseline)
     hypotheses: list = field(default_factory=list)
+    # the chosen pose's selection score minus the best materially different refined pose's
+    # (AlignConfig.distinct_fraction; inf: none differs), that runner-up (None: none), and whether
+    # the margin is below AlignConfig.ambiguity_margin (the direct baseline: never judged)
+    selection_margin: float = float("inf")
+    X_WO_runner_up: np.ndarray | None = None
+    scale_runner_up: float | None = None
+    ambiguous: bool = False
 
 
 def check_mesh(mesh) -> trimesh.Trimesh:
