@@ -14,8 +14,9 @@ Metrics (Hodaň et al., "BOP Challenge 2020 on 6D Object Localization", ECCVW 20
   fraction of the pixels where either pose's model is visible in which the two disagree
   (only one is visible, or their depths differ by ``tau`` or more). It judges a pose by
   what the camera could see: a mug whose hidden handle is turned the wrong way has a
-  large MSSD and a small VSD. Reported beside MSSD, never the criterion here — it tells
-  a failure the view cannot reveal from one it could.
+  large MSSD and a small VSD. Reported beside MSSD, never the criterion here. A pixel
+  share: a small part in view (a handle turned towards the camera) moves it little, so a
+  low VSD bounds how much of what the camera saw a failure gets wrong, not that it saw none.
 
 Symmetries (:data:`SYMMETRY_KINDS`), about the bounding-box centre of the model in
 its frame O: ``none``; ``axial`` (continuous about O's z: a cup or can without a

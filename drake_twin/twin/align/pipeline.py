@@ -254,8 +254,8 @@ def _axis_spins(renderer: MeshRenderer, views: list, target: TargetCloud, refine
     (same sense within 10 degrees, within a tenth of the radius) is a turn of it; its
     upside-down flip is not. The spins' turns are pooled before the screen: on Table I's mugs
     the second family's never won (0 of 40 trials, seed 0) and per spin they had cost as
-    many screens and refinements as the first's (pooled: the same poses on 160 mug and 80 cup
-    and soup can trials, seeds 0-2, at 0.85-0.9 of the alignment time)."""
+    many screens and refinements as the first's (pooled: the same poses on 120 mug trials,
+    seeds 0-2, and 80 cup and soup can trials, at 0.83-0.97 of the alignment time)."""
     lines, pooled = [], []
     one_round = dataclasses.replace(config, refine_rounds=1)
     for X_WO, scale, score in sorted(refined, key=lambda r: -r[2]):
