@@ -40,7 +40,8 @@ ADD-S and the method's inlier RMSE are reported, never criteria. So is the VSD (
 visible surface discrepancy, :func:`drake_twin.twin.bop.vsd`, tau 20 mm, delta 15 mm):
 the share of trials whose estimate is right as far as the camera could see (VSD < 0.3),
 and how many of the two-stage method's MSSD failures are such — a mug's hidden handle
-turned the wrong way — which no method can tell from that one view.
+turned the wrong way: wrong where the camera could not see (VSD is a pixel share, so a small
+part in view moves it little too).
 """
 
 from __future__ import annotations
@@ -57,9 +58,10 @@ import zlib
 import numpy as np
 import trimesh
 
-from drake_twin.geometry import make_transform, rotation_from_axis_angle, rotation_from_quaternion
+from drake_twin.geometry import invert, make_transform, rotation_from_axis_angle, rotation_from_quaternion
 from drake_twin.twin.align import AlignConfig, GraspContact, MovedView, Observation, align_direct, align_two_stage
 from drake_twin.twin.bop import VSD_THRESHOLD, load_bop_frame, model_points, pose_errors, symmetry_transforms, vsd
+from drake_twin.twin.render import MeshRenderer
 
 # Symmetry of each object about its bounding-box centre (drake_twin.twin.bop.SYMMETRY_KINDS):
 # cups / cans without a handle spin freely about O's z (a closed can also flips);
@@ -240,7 +242,6 @@ def wrist_turned_view(world, X_WO: np.ndarray, grasp: GraspContact, degrees: flo
     leaves the joint's range): ``(MovedView, X_WO after)``; the motion is the tool's,
     ``X_WT' X_WT^-1``, and the robot's points are removed at the new tool pose, as the
     twin builder would after turning the wrist to look again."""
-    from drake_twin.geometry import invert
     from drake_twin.twin.builder import TwinConfig, gripper_exclude_fn
     from drake_twin.world import render_camera
     from drake_twin.world.kinematics import arm_joint_names, arm_positions, set_arm_positions, tool_pose
@@ -283,8 +284,6 @@ class VisibleSurface:
 
     def _depth(self, A: np.ndarray) -> np.ndarray:
         """The true model at the similarity ``A`` (``p = A p_O``: ``k R`` and a translation)."""
-        from drake_twin.geometry import invert
-
         k = float(np.linalg.norm(A[:3, 0]))
         X = A.copy()
         X[:3, :3] /= k
@@ -340,8 +339,6 @@ def run_row(library: str, grasped: bool, trials: int, seed: int, failures: list 
     from its own generator too); a further view that shows fewer than 200 of the object's
     pixels is left out (counted)."""
     from drake_twin.world import build_world, load_scenario
-
-    from drake_twin.twin.render import MeshRenderer
 
     world = build_world(load_scenario(_scenario(library, grasped)))
     true_mesh = trimesh.load(world.objects["target"].visual_mesh, force="mesh")
@@ -407,8 +404,6 @@ def run_bop(folder: pathlib.Path) -> tuple[str, dict]:
     c_O, extent = (lo + hi) / 2, float(np.max(hi - lo))
     mesh_G = trimesh.Trimesh((V_O - c_O) / extent, frame.mesh.faces, process=False)
     sym = symmetry_transforms(frame.symmetry, c_O)
-    from drake_twin.twin.render import MeshRenderer
-
     rows = align_both(mesh_G, Observation(frame.mask, frame.view), frame.X_WO, c_O, extent,
                       model_points(frame.mesh), sym, seed=0,
                       visible=VisibleSurface(MeshRenderer(frame.mesh), frame.view, frame.X_WO))
@@ -578,9 +573,6 @@ def select_rows(table: list[tuple], wanted: list[str]) -> list[tuple]:
 def write_failures(failures: list, folder: pathlib.Path) -> None:
     """One PNG per failed two-stage trial: the estimate's depth silhouette (red) over the observation."""
     import cv2
-
-    from drake_twin.geometry import invert
-    from drake_twin.twin.render import MeshRenderer
 
     folder.mkdir(parents=True, exist_ok=True)
     for library, grasped, trial, view, mask, mesh_G, row in failures:
