@@ -17,7 +17,7 @@ import trimesh
 from drake_twin.geometry import make_transform, rotation_angle, rotation_from_rpy
 from drake_twin.twin.align import AlignConfig, Observation, align_two_stage
 from drake_twin.twin.align.prefilter import surface_samples
-from drake_twin.twin.align.spin import SymmetryAxis, spin_about, spin_search, symmetry_axes
+from drake_twin.twin.align.spin import SymmetryAxis, fine_turn, spin_about, spin_search, symmetry_axes
 from textured_views import observe as observe_textured
 
 RADIUS, HEIGHT = 0.35, 0.8  # unit mesh of the mug's body
@@ -255,3 +255,62 @@ def test_the_spins_of_two_families_are_screened_and_refined_together():
     X_best = max(found, key=lambda r: r[2])[0]
     error = np.degrees(rotation_angle(X_best[:3, :3].T @ X_WO[:3, :3]))
     assert error < 3.0, error
+
+
+def test_fine_turn_finds_a_peak_between_the_steps():
+    """``spin.fine_turn``: a unimodal score peaked 6.3 degrees about the axis is found within
+    a quarter step (2.5-degree steps: the grid's best is 7.5, its half step 6.25; measured
+    0.05 deg off), from 2 x 4 + 2 scores; a pose already at the peak comes back itself."""
+    axis = SymmetryAxis(np.array([0.0, 0.0, 1.0]), np.array([0.05, 0.0, 0.0]), 1.0)
+    X_WO = make_transform(rotation_from_rpy([0.2, 0.1, 0.4]), [0.3, 0.0, 0.1])
+    peak, calls = np.radians(6.3), []
+
+    def score(X):
+        calls.append(X)
+        return -rotation_angle(X_WO[:3, :3].T @ X[:3, :3] @ rotation_from_rpy([0.0, 0.0, -peak]))
+
+    best, value = fine_turn(score, X_WO, 0.1, [axis], np.radians(2.5), 4, score(X_WO))
+    assert len(calls) == 1 + 2 * 4 + 2
+    assert np.degrees(-value) < 2.5 / 4, np.degrees(-value)
+    assert np.degrees(rotation_angle(X_WO[:3, :3].T @ best[:3, :3])) == pytest.approx(6.25, abs=1e-6)
+    at_peak = spin_about(X_WO, 0.1, axis, peak)
+    best, value = fine_turn(score, at_peak, 0.1, [axis], np.radians(2.5), 4, score(at_peak))
+    assert best is at_peak and value == pytest.approx(0.0, abs=1e-7)
+
+
+def test_the_fine_turns_bring_a_pose_left_off_about_the_axis_back():
+    """``pipeline._fine_turns`` on the synthetic mug (handle in view): the best refined pose,
+    8 degrees off about the body axis, is turned back within 1.5 degrees (turns of 2.5, then
+    1.25 degrees: a quarter step from the score's peak, which the handle's silhouette puts at
+    the truth — measured 0.5 deg) and scores higher; a pose 90 degrees round (its handle's
+    surface lies apart, a family of its own) is turned too, uphill, but by 11.25 degrees at
+    most (four steps and a half: it climbs that far towards the truth), and with
+    ``fine_turn_top_k`` 0 nothing moves."""
+    from drake_twin.twin.align import pipeline as P
+    from drake_twin.twin.render import MeshRenderer
+
+    mesh, scale, X_WO, obs, config, views = _seen_mug()
+    lo, hi = mesh.bounds
+    radius_O = float(np.linalg.norm(hi - lo) / 2)
+    (axis,), _ = _axes_of(mesh)
+    renderer = MeshRenderer(mesh)
+    points_O = surface_samples(mesh, 1000, np.random.default_rng(0))[0]
+    refined = [(X, scale, P._judge(renderer, views, X, scale, radius_O, config))
+               for X in (spin_about(X_WO, scale, axis, np.radians(a)) for a in (8.0, 90.0))]
+    found = P._fine_turns(renderer, views, refined, [axis], points_O, radius_O, config, None, None, None)
+    assert len(found) == 2 and found[0][2] > refined[0][2]
+    errors = [np.degrees(rotation_angle(X[:3, :3].T @ X_WO[:3, :3])) for X, _, _ in found]
+    assert errors[0] < 1.5, errors
+    assert errors[1] >= 90.0 - 4 * 2.5 - 1.25 - 1e-6, errors  # a fine turn reaches 11.25 deg at most (measured)
+    unmoved = P._fine_turns(renderer, views, refined, [axis], points_O, radius_O,
+                            dataclasses.replace(config, fine_turn_top_k=0), None, None, None)
+    assert all(a[0] is b[0] for a, b in zip(unmoved, refined))
+
+
+def test_bad_fine_turn_settings_are_clear_errors():
+    with pytest.raises(ValueError, match="fine_turn_top_k must be >= 0"):
+        AlignConfig(fine_turn_top_k=-1)
+    with pytest.raises(ValueError, match="fine_turn_step_deg > 0"):
+        AlignConfig(fine_turn_step_deg=0.0)
+    with pytest.raises(ValueError, match="fine_turn_steps >= 1"):
+        AlignConfig(fine_turn_steps=0)

@@ -29,7 +29,7 @@ from drake_twin.twin.align.coarse import (CropView, coarse_search, crop_points, 
 from drake_twin.twin.align.prefilter import surface_samples
 from drake_twin.twin.align.refine import TargetCloud, auto_voxel, bbox_scale_ratio, evaluate, register, sorted_extents
 from drake_twin.twin.align.rotations import elongation, principal_axis_rotations, super_fibonacci_rotations
-from drake_twin.twin.align.spin import half_turn_axes, spin_search, symmetry_axes
+from drake_twin.twin.align.spin import fine_turn, half_turn_axes, spin_search, symmetry_axes
 from drake_twin.twin.align.select import (TextureSampler, box_turn_seeds, color_agreement, texture_agreement,
                                           view_score)
 from drake_twin.twin.align.types import (AlignConfig, AlignmentError, AlignmentResult, MovedView, Observation,
@@ -385,6 +385,52 @@ def _polish(renderer: MeshRenderer, views, target, X_WO: np.ndarray, scale: floa
     return (X, s) if polished >= score else (X_WO, scale)
 
 
+def _fine_turns(renderer: MeshRenderer, views: list, refined: list, axes: list, points_O: np.ndarray,
+                radius_O: float, config: AlignConfig, sampler, contact_points: np.ndarray | None,
+                grasp: GraspContact | None) -> list:
+    """``refined`` ``[(X_WO, scale, score)]`` (scores net of the contact penalty) with the
+    ``fine_turn_top_k`` best whose surfaces lie apart (:func:`_apart`) each replaced by its best
+    fine turn about the near-symmetry ``axes`` (:func:`~drake_twin.twin.align.spin.fine_turn`,
+    judged in the coarse crops) where that turn's full-resolution score is higher. ICP sets
+    what the body's geometry pins; the turn about the body's axis rests on the few points of a
+    handle and is left where ICP's nearest neighbours stop, while the selection score, which
+    sees the print, peaks within a few degrees: on Table I's mugs the right pose came out
+    4-10 degrees off about the axis, 0.2-0.6 under the truth's score, and lost to a wrong one."""
+    def judge(X, scale, coarse):
+        value = _judge(renderer, views, X, scale, radius_O, config, sampler, coarse=coarse)
+        return value - float(_contact_penalty([(X, scale, value)], contact_points, grasp, config)[0])
+
+    chosen: list[int] = []
+    for i in sorted(range(len(refined)), key=lambda i: -refined[i][2]):
+        if len(chosen) == config.fine_turn_top_k or not np.isfinite(refined[i][2]):
+            break
+        if all(_apart(refined[i], refined[j], points_O, radius_O, config.distinct_fraction) for j in chosen):
+            chosen.append(i)
+    out = list(refined)
+    for i in chosen:
+        X, scale, score = refined[i]
+        turned_X, _ = fine_turn(lambda Y: judge(Y, scale, True), X, scale, axes, np.radians(config.fine_turn_step_deg),
+                                config.fine_turn_steps, judge(X, scale, True))
+        if turned_X is not X:
+            turned_score = judge(turned_X, scale, False)
+            _LOG.info("fine turn: %.3f -> %.3f", score, turned_score)
+            if turned_score > score:
+                out[i] = (turned_X, scale, turned_score)
+    return out
+
+
+def _apart(a: tuple, b: tuple, points_O: np.ndarray, radius_O: float, fraction: float) -> bool:
+    """Whether the placements ``(X_WO, scale, ...)`` ``a`` and ``b`` of the unit mesh's surface
+    samples ``points_O`` lie more than ``fraction`` of the mesh's bounding-box diagonal (at
+    ``a``'s scale) apart, Hausdorff."""
+    from scipy.spatial import cKDTree
+
+    p_a = points_O @ (a[1] * a[0][:3, :3]).T + a[0][:3, 3]
+    p_b = points_O @ (b[1] * b[0][:3, :3]).T + b[0][:3, 3]
+    limit = fraction * 2.0 * radius_O * a[1]
+    return max(cKDTree(p_a).query(p_b)[0].max(), cKDTree(p_b).query(p_a)[0].max()) > limit
+
+
 def _runner_up(refined: list, best: tuple, points_O: np.ndarray, radius_O: float,
                fraction: float) -> tuple[float, tuple | None]:
     """``(margin, runner-up)``: the score of the ``best`` ``(X_WO, scale, score)`` minus that of
@@ -394,21 +440,11 @@ def _runner_up(refined: list, best: tuple, points_O: np.ndarray, radius_O: float
     when none does. A surface distance, not a point-to-point one: a cup turned about its
     axis, or a box by a half turn, is the same shape where it stands (only the print could
     tell), a mug with its handle elsewhere is not."""
-    from scipy.spatial import cKDTree
-
-    X_b, s_b, score_b = best
-    placed = points_O @ (s_b * X_b[:3, :3]).T + X_b[:3, 3]
-    tree = cKDTree(placed)
-    limit = fraction * 2.0 * radius_O * s_b
-    distinct = []
-    for X, s, score in refined:
-        other = points_O @ (s * X[:3, :3]).T + X[:3, 3]
-        if max(tree.query(other)[0].max(), cKDTree(other).query(placed)[0].max()) > limit:
-            distinct.append((X, s, score))
+    distinct = [r for r in refined if _apart(best, r, points_O, radius_O, fraction)]
     if not distinct:
         return float("inf"), None
     runner = max(distinct, key=lambda r: r[2])
-    return float(score_b - runner[2]), runner
+    return float(best[2] - runner[2]), runner
 
 
 def align_two_stage(mesh: trimesh.Trimesh, observation: Observation, config: AlignConfig | None = None, *,
@@ -551,6 +587,9 @@ def align_two_stage(mesh: trimesh.Trimesh, observation: Observation, config: Ali
         refined += _axis_spins(renderer, views, target, refined, axes, radius_O, voxel, config, rng, sampler)
     penalty = _contact_penalty(refined, contact_points, grasp, config)
     refined = [(X, s, score - p) for (X, s, score), p in zip(refined, penalty)]
+    if axes and config.fine_turn_top_k > 0:
+        refined = _fine_turns(renderer, views, refined, axes, points_O[:1000], radius_O, config, sampler,
+                              contact_points, grasp)
     X_WO, scale, score = max(refined, key=lambda r: r[2])
     _LOG.info("refine: %d hypotheses, re-rendered scores %s", len(refined), [round(r[2], 3) for r in refined])
     if points_O is None:  # (a generator of its own: the caller's draws stay what they were)

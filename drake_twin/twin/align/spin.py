@@ -10,6 +10,9 @@ is searched directly: the best refined poses are turned about the axis in steps 
 ``360 / steps`` degrees, each turn judged by the selection score, and the best local
 maxima are refined further by the caller
 (:func:`~drake_twin.twin.align.pipeline.align_two_stage`: one ICP round each).
+:func:`fine_turn` then turns a pose by a few degrees either way about the same axis: the
+selection score, which sees the print, peaks within a few degrees of where ICP, held only
+by a handle's few points along the axis, leaves the turn.
 
 :func:`symmetry_axes` finds the axes once per mesh: a box axis of the unit mesh is a
 near-symmetry axis when turning the mesh's surface samples by 45 degrees about a line
@@ -29,7 +32,7 @@ from scipy.spatial import cKDTree
 
 from drake_twin.geometry import make_transform, rotation_from_axis_angle
 
-__all__ = ["SymmetryAxis", "symmetry_axes", "half_turn_axes", "spin_about", "spin_search"]
+__all__ = ["SymmetryAxis", "symmetry_axes", "half_turn_axes", "spin_about", "spin_search", "fine_turn"]
 
 
 @dataclass(frozen=True)
@@ -120,3 +123,29 @@ def spin_search(score_fn, X_WO: np.ndarray, scale: float, axis: SymmetryAxis, st
     peaks = [k for k in range(1, steps) if scores[k] >= scores[k - 1] and scores[k] >= scores[(k + 1) % steps]]
     peaks.sort(key=lambda k: -scores[k])
     return [(poses[k], float(scores[k])) for k in peaks[:keep]]
+
+
+def fine_turn(score_fn, X_WO: np.ndarray, scale: float, axes: list[SymmetryAxis], step: float, steps: int,
+              score: float) -> tuple[np.ndarray, float]:
+    """The best of ``X_WO`` (whose score is ``score``) and its turns about each of ``axes``
+    by ``+-k step`` (rad, ``k = 1 .. steps``), then about the same axis by ``+-step / 2``
+    from the best turn: ``(pose, score)``; ``score_fn(X_WO) -> float``, higher is better.
+    ``2 * steps * len(axes) + 2`` scores (none more where no turn beats ``X_WO``: the
+    half steps are about ``X_WO`` then). A unimodal peak within ``steps * step`` is found
+    within a quarter step of it."""
+    best, best_score, best_axis = X_WO, float(score), None
+    for axis in axes:
+        for k in range(1, steps + 1):
+            for sign in (1.0, -1.0):
+                X = spin_about(X_WO, scale, axis, sign * k * step)
+                value = float(score_fn(X))
+                if value > best_score:
+                    best, best_score, best_axis = X, value, axis
+    centre = best
+    for axis in axes if best_axis is None else [best_axis]:
+        for sign in (1.0, -1.0):
+            X = spin_about(centre, scale, axis, sign * step / 2.0)
+            value = float(score_fn(X))
+            if value > best_score:
+                best, best_score = X, value
+    return best, best_score

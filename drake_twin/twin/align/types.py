@@ -144,6 +144,17 @@ class AlignConfig:
     # (free 4 / 18, held 0), its refined copy first. <= axis_spin_keep: no screen
     axis_spin_screen: int = 8
     axis_spin_screen_iterations: int = 5
+    # the selection's fine turns (spin.fine_turn, pipeline._fine_turns): the fine_turn_top_k best refined
+    # poses whose surfaces lie apart (distinct_fraction, as the margin's) turned about each near-symmetry
+    # axis by +-k fine_turn_step_deg (k <= fine_turn_steps), then half a step either side of the best, by
+    # the coarse selection score; the best turn replaces the pose when its full-resolution score is higher.
+    # ICP sets what the body's geometry pins and leaves the turn about its axis to a handle's few points:
+    # on Table I's mugs the right pose came out 4-10 deg off about the axis, 0.2-0.6 under the truth's
+    # score (held 13: 0.855 against 1.491), and lost to a wrong one; 120 recorded mug trials (seeds 0-2):
+    # 107 -> 113 (8 gained, 2 lost), cups and soup cans 80 / 80 either way. 0 = off
+    fine_turn_top_k: int = 3
+    fine_turn_step_deg: float = 2.5
+    fine_turn_steps: int = 4
     # the selected pose's last refinement (pipeline._polish): polish_rounds more bbox-scale + ICP
     # rounds from it at polish_voxel x the registration voxel, kept unless the selection score drops
     # (held banana MSSD 0.134 -> 0.083 of the diameter, wooden box 0.129 -> 0.072; 2 rounds: 0.039 /
@@ -213,6 +224,10 @@ class AlignConfig:
                              f"(1 = a perfect symmetry), got {self.axis_spin_steps}, {self.axis_spin_top_k}, "
                              f"{self.axis_spin_keep}, {self.axis_spin_screen}, {self.axis_spin_screen_iterations}, "
                              f"{self.axis_spin_tolerance}")
+        if self.fine_turn_top_k < 0 or not self.fine_turn_step_deg > 0 or self.fine_turn_steps < 1:
+            raise ValueError(f"fine_turn_top_k must be >= 0 (0 = off), fine_turn_step_deg > 0 degrees and "
+                             f"fine_turn_steps >= 1, got {self.fine_turn_top_k}, {self.fine_turn_step_deg}, "
+                             f"{self.fine_turn_steps}")
         if self.principal_axis_spins < 0 or self.principal_axis_elongation < 1.0:
             raise ValueError(f"principal_axis_spins must be >= 0 (0 = off) and principal_axis_elongation >= 1, got "
                              f"{self.principal_axis_spins}, {self.principal_axis_elongation}")
