@@ -144,15 +144,15 @@ class AlignConfig:
     # (free 4 / 18, held 0), its refined copy first. <= axis_spin_keep: no screen
     axis_spin_screen: int = 8
     axis_spin_screen_iterations: int = 5
-    # the selection's fine turns (spin.fine_turn, pipeline._fine_turns): the fine_turn_top_k best refined
-    # poses whose surfaces lie apart (distinct_fraction, as the margin's) turned about each near-symmetry
-    # axis by +-k fine_turn_step_deg (k <= fine_turn_steps), then half a step either side of the best, by
-    # the coarse selection score; the best turn replaces the pose when its full-resolution score is higher.
-    # ICP sets what the body's geometry pins and leaves the turn about its axis to a handle's few points:
-    # on Table I's mugs the right pose came out 4-10 deg off about the axis, 0.2-0.6 under the truth's
-    # score (held 13: 0.855 against 1.491), and lost to a wrong one; 120 recorded mug trials (seeds 0-2):
-    # 107 -> 113 (8 gained, 2 lost), cups and soup cans 80 / 80 either way. 0 = off
-    fine_turn_top_k: int = 3
+    # the selection's fine turns (spin.fine_turn, pipeline._fine_turns), opt-in: the fine_turn_top_k best
+    # refined poses whose surfaces lie apart (distinct_fraction, as the margin's) turned about each
+    # near-symmetry axis by +-k fine_turn_step_deg (k <= fine_turn_steps), then half a step either side of
+    # the best, by the coarse selection score; the best turn replaces the pose when its full-resolution score
+    # is higher. ICP leaves the turn about a mug's axis to its handle's few points, and the print's score
+    # peaks a few degrees away. Off: on Table I's 120 recorded mug trials (seeds 0-2) 3 gave 108 -> 107 (4
+    # gained, 5 lost) at ~1.12x the time: with the stand-in's texture it lifts wrong turns as often as right
+    # ones; with session 13's texture transferred along the normals (no inside-wall patches) 107 -> 113
+    fine_turn_top_k: int = 0
     fine_turn_step_deg: float = 2.5
     fine_turn_steps: int = 4
     # the selected pose's last refinement (pipeline._polish): polish_rounds more bbox-scale + ICP
