@@ -314,4 +314,3 @@ def test_bad_fine_turn_settings_are_clear_errors():
         AlignConfig(fine_turn_step_deg=0.0)
     with pytest.raises(ValueError, match="fine_turn_steps >= 1"):
         AlignConfig(fine_turn_steps=0)
-

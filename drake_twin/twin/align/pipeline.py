@@ -394,8 +394,10 @@ def _fine_turns(renderer: MeshRenderer, views: list, refined: list, axes: list, 
     judged in the coarse crops) where that turn's full-resolution score is higher. ICP sets
     what the body's geometry pins; the turn about the body's axis rests on the few points of a
     handle and is left where ICP's nearest neighbours stop, while the selection score, which
-    sees the print, peaks within a few degrees: on Table I's mugs the right pose came out
-    4-10 degrees off about the axis, 0.2-0.6 under the truth's score, and lost to a wrong one."""
+    sees the print, can peak a few degrees away. Opt-in (``fine_turn_top_k``): on Table I's
+    recorded mug trials with a texture free of inside-wall patches a right pose often came out
+    4-10 degrees off about the axis, 0.2-0.6 under the truth's score, and the turns took 120
+    trials 107 -> 113; on the benchmark's own texture they lift wrong turns as often (108 -> 107)."""
     def judge(X, scale, coarse):
         value = _judge(renderer, views, X, scale, radius_O, config, sampler, coarse=coarse)
         return value - float(_contact_penalty([(X, scale, value)], contact_points, grasp, config)[0])

@@ -130,9 +130,9 @@ def fine_turn(score_fn, X_WO: np.ndarray, scale: float, axes: list[SymmetryAxis]
     """The best of ``X_WO`` (whose score is ``score``) and its turns about each of ``axes``
     by ``+-k step`` (rad, ``k = 1 .. steps``), then about the same axis by ``+-step / 2``
     from the best turn: ``(pose, score)``; ``score_fn(X_WO) -> float``, higher is better.
-    ``2 * steps * len(axes) + 2`` scores (none more where no turn beats ``X_WO``: the
-    half steps are about ``X_WO`` then). A unimodal peak within ``steps * step`` is found
-    within a quarter step of it."""
+    ``2 * steps * len(axes)`` scores and 2 more (2 per axis where no turn beats ``X_WO``:
+    the half steps are then taken about ``X_WO`` on every axis). A unimodal peak within
+    ``steps * step`` of ``X_WO`` is found within a quarter step of it."""
     best, best_score, best_axis = X_WO, float(score), None
     for axis in axes:
         for k in range(1, steps + 1):
