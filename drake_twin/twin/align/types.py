@@ -149,7 +149,7 @@ class AlignConfig:
     # near-symmetry axis by +-k fine_turn_step_deg (k <= fine_turn_steps), then half a step either side of
     # the best, by the coarse selection score; the best turn replaces the pose when its full-resolution score
     # is higher. ICP leaves the turn about a mug's axis to its handle's few points, and the print's score
-    # peaks a few degrees away. Off: on Table I's 120 recorded mug trials (seeds 0-2) 3 gave 108 -> 107 (4
+    # peaks a few degrees away. Off: on Table I's 120 recorded mug trials (seeds 0-2) top_k 3 gave 108 -> 107 (4
     # gained, 5 lost) at ~1.12x the time: with the stand-in's texture it lifts wrong turns as often as right
     # ones; with session 13's texture transferred along the normals (no inside-wall patches) 107 -> 113
     fine_turn_top_k: int = 0
