@@ -3,7 +3,7 @@
     .venv/bin/python benchmarks/alignment.py [--quick] [--trials N] [--seed S]
         [--out benchmarks/results/alignment.md] [--bop FOLDER ...] [--failures DIR]
         [--rows 'foam box:free' 'mug:held' ...] [--texture transferred|none] [--no-grasp]
-        [--second-view DEG] [--wrist-view]
+        [--second-view DEG] [--wrist-view] [--config YAML] [--compare YAML]
 
 Rendered rows: for every object (the paper's mug, box, foam box, bottle, banana, cup
 and the library's / YCB stand-ins) and two conditions — free on the table, and held
@@ -30,6 +30,14 @@ twin builder does) — each trial:
    ``--wrist-view``, the wrist camera's image of the same instant (:func:`wrist_camera_view`):
    new conditions, the paper's rows are one view.
 
+Paired comparison (``--compare YAML``): every trial's two-stage alignment is run again
+with those AlignConfig overrides (on top of ``--config``) on the same observation and
+generated mesh, the two runs' order alternating by trial; per row the candidate's
+successes, the trials it gained and lost, McNemar's exact two-sided p on those discordant
+pairs (:func:`mcnemar_p`: how likely so lopsided a split is if the change made no
+difference) and its time over the baseline's (:func:`paired`). The table's columns stay
+the baseline's.
+
 Real rows (``--bop``): BOP-like frame folders (:mod:`drake_twin.twin.bop`), aligned
 with the frame's own mesh (the true model: no generation error).
 
@@ -48,6 +56,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import math
 import os
 import pathlib
 import sys
@@ -305,31 +314,38 @@ def _errors(result, X_WO: np.ndarray, c_O, extent, points, sym, elapsed, visible
 
 def align_both(mesh_G, obs, X_WO, c_O, extent, points, sym, *, seed: int, exclude=None,
                config: AlignConfig | None = None, grasp: GraspContact | None = None, more_views=(),
-               visible: VisibleSurface | None = None) -> dict:
-    """Both methods on one observation: ``{method: row}`` (a raised error is a failed row).
-    ``grasp`` and ``more_views`` (held objects) go to the two-stage method only: the direct
-    baseline is the paper's, one view and no grasp. ``visible``: each row's VSD too."""
-    out = {}
+               visible: VisibleSurface | None = None, candidate: AlignConfig | None = None) -> dict:
+    """Both methods on one observation: ``{method: row}`` (a raised error is a failed row),
+    each row with its ``"trial"`` (``seed``). ``grasp`` and ``more_views`` (held objects) go
+    to the two-stage method only: the direct baseline is the paper's, one view and no grasp.
+    ``visible``: each row's VSD too. ``candidate``: the two-stage method again with that
+    config (row ``"candidate"``), before the baseline's on odd trials, after it on even ones."""
     config = config or AlignConfig()
-    for method, align in METHODS:
+    runs = [("two_stage", align_two_stage, config), ("direct", align_direct, config)]
+    if candidate is not None:
+        runs.insert(0 if seed % 2 else 1, ("candidate", align_two_stage, candidate))
+    out = {}
+    for method, align, run_config in runs:
         start = time.perf_counter()
-        extra = {"grasp": grasp} if method == "two_stage" and grasp is not None else {}
-        if method == "two_stage" and more_views:
+        extra = {"grasp": grasp} if align is align_two_stage and grasp is not None else {}
+        if align is align_two_stage and more_views:
             extra["more_views"] = tuple(more_views)
         try:
-            result = align(mesh_G, obs, config, rng=np.random.default_rng(seed), exclude_fn=exclude, **extra)
+            result = align(mesh_G, obs, run_config, rng=np.random.default_rng(seed), exclude_fn=exclude, **extra)
         except Exception as exc:  # a failure is a failed trial, recorded with its reason
             out[method] = {"ok": False, "mssd": np.inf, "add": np.inf, "adds": np.inf, "rot": np.inf,
                            "trans": np.inf, "rmse": np.nan, "time": time.perf_counter() - start,
-                           "coarse": np.nan, "vsd": 1.0, "error": str(exc)}
+                           "coarse": np.nan, "vsd": 1.0, "error": str(exc), "trial": seed}
             continue
         out[method] = _errors(result, X_WO, c_O, extent, points, sym, time.perf_counter() - start, visible)
-    return out
+        out[method]["trial"] = seed
+    return {m: out[m] for m in ("two_stage", "direct", "candidate") if m in out}
 
 
 def run_row(library: str, grasped: bool, trials: int, seed: int, failures: list | None = None, *,
             texture: bool = True, config: AlignConfig | None = None, grasp: bool = True,
-            second_view: float | None = None, wrist_view: bool = False) -> dict:
+            second_view: float | None = None, wrist_view: bool = False,
+            candidate: AlignConfig | None = None) -> dict:
     """One Table I row. ``grasp``: held rows tell the two-stage method the gripper's pads
     and opening (``align_two_stage(grasp=)``); False: the pad-contact prior off.
     ``second_view`` (degrees, held rows): the two-stage method also sees the object after
@@ -337,7 +353,8 @@ def run_row(library: str, grasped: bool, trials: int, seed: int, failures: list 
     so the trial's other draws are the one-view row's); ``wrist_view`` (held rows): it also
     sees the wrist camera's image of the same instant (:func:`wrist_camera_view`, its noise
     from its own generator too); a further view that shows fewer than 200 of the object's
-    pixels is left out (counted)."""
+    pixels is left out (counted). ``candidate``: the paired comparison's config (rows under
+    ``"candidate"``, :func:`align_both`)."""
     from drake_twin.world import build_world, load_scenario
 
     world = build_world(load_scenario(_scenario(library, grasped)))
@@ -349,6 +366,8 @@ def run_row(library: str, grasped: bool, trials: int, seed: int, failures: list 
     sym = symmetry_transforms(SYMMETRY[library], c_O)
     dense_O = grasp_samples(true_mesh) if grasped else None
     results = {"two_stage": [], "direct": [], "skipped": 0, "unreachable": 0, "one_view": 0}
+    if candidate is not None:
+        results["candidate"] = []
     for trial in range(trials):
         rng = np.random.default_rng([seed, trial, zlib.crc32(library.encode()), int(grasped)])
         exclude, contact = None, None
@@ -387,7 +406,7 @@ def run_row(library: str, grasped: bool, trials: int, seed: int, failures: list 
                                        np.random.default_rng([seed, trial, zlib.crc32(library.encode()), 1, 2]))[0])
         rows = align_both(mesh_G, Observation(mask, rendered.view), X_WO, c_G, extent, points, sym, seed=trial,
                           exclude=exclude, config=config, grasp=contact if grasp else None, more_views=more_views,
-                          visible=VisibleSurface(true_renderer, rendered.view, X_WO))
+                          visible=VisibleSurface(true_renderer, rendered.view, X_WO), candidate=candidate)
         for method, row in rows.items():
             results[method].append(row)
         if failures is not None and not rows["two_stage"]["ok"] and "X_est" in rows["two_stage"]:
@@ -395,9 +414,9 @@ def run_row(library: str, grasped: bool, trials: int, seed: int, failures: list 
     return results
 
 
-def run_bop(folder: pathlib.Path) -> tuple[str, dict]:
+def run_bop(folder: pathlib.Path, candidate: AlignConfig | None = None) -> tuple[str, dict]:
     """Both methods on one BOP-like frame folder (the frame's mesh, unit-scaled as the
-    generated meshes are, so scale is estimated too)."""
+    generated meshes are, so scale is estimated too); ``candidate``: as :func:`run_row`'s."""
     frame = load_bop_frame(folder)
     V_O = np.asarray(frame.mesh.vertices)
     lo, hi = V_O.min(0), V_O.max(0)
@@ -406,7 +425,7 @@ def run_bop(folder: pathlib.Path) -> tuple[str, dict]:
     sym = symmetry_transforms(frame.symmetry, c_O)
     rows = align_both(mesh_G, Observation(frame.mask, frame.view), frame.X_WO, c_O, extent,
                       model_points(frame.mesh), sym, seed=0,
-                      visible=VisibleSurface(MeshRenderer(frame.mesh), frame.view, frame.X_WO))
+                      visible=VisibleSurface(MeshRenderer(frame.mesh), frame.view, frame.X_WO), candidate=candidate)
     return frame.label, {m: [r] for m, r in rows.items()} | {"skipped": 0}
 
 
@@ -422,6 +441,45 @@ def summary(rows: list[dict]) -> dict:
             "add": median("add"), "adds": median("adds"), "rot": np.degrees(median("rot")), "trans": median("trans"),
             "rmse": mean("rmse", [r for r in rows if np.isfinite(r["rmse"])]), "time": mean("time", rows),
             "coarse": mean("coarse", [r for r in rows if np.isfinite(r["coarse"])])}
+
+
+def mcnemar_p(gained: int, lost: int) -> float:
+    """McNemar's exact two-sided p-value for ``gained`` and ``lost`` discordant pairs: the
+    chance of a split at least as uneven if each discordant trial went either way with
+    probability 1/2 (binomial, doubled, at most 1). 1.0 with no discordant pair."""
+    if gained < 0 or lost < 0:
+        raise ValueError(f"mcnemar_p: counts must be >= 0, got {gained}, {lost}")
+    n = gained + lost
+    if n == 0:
+        return 1.0
+    tail = sum(math.comb(n, k) for k in range(min(gained, lost) + 1)) / 2.0 ** n
+    return min(1.0, 2.0 * tail)
+
+
+def paired(base: list[dict], candidate: list[dict]) -> dict:
+    """The paired comparison of two runs' rows on the same trials (matched by ``"trial"``):
+    successes of each, the trials the candidate gained and lost, McNemar's p and the
+    candidate's total time over the baseline's."""
+    by_trial = {r["trial"]: r for r in base}
+    if sorted(by_trial) != sorted(r["trial"] for r in candidate):
+        raise ValueError("paired: the two runs cover different trials: "
+                         f"{sorted(by_trial)} against {sorted(r['trial'] for r in candidate)}")
+    gained = sorted(r["trial"] for r in candidate if r["ok"] and not by_trial[r["trial"]]["ok"])
+    lost = sorted(r["trial"] for r in candidate if not r["ok"] and by_trial[r["trial"]]["ok"])
+    base_time = sum(r["time"] for r in base)
+    return {"n": len(base), "base": sum(r["ok"] for r in base), "candidate": sum(r["ok"] for r in candidate),
+            "gained": gained, "lost": lost, "p": mcnemar_p(len(gained), len(lost)),
+            "time_ratio": sum(r["time"] for r in candidate) / base_time if base_time > 0 else float("nan")}
+
+
+PAIRED_HEADER = ["| object | condition | trials | baseline ok | candidate ok | gained (trials) | lost (trials) | "
+                 "McNemar p | time candidate / baseline |", "|---|---|---|---|---|---|---|---|---|"]
+
+
+def paired_line(name: str, condition: str, c: dict) -> str:
+    ids = lambda trials: f"{len(trials)} ({', '.join(map(str, trials))})" if trials else "0"  # noqa: E731
+    return (f"| {name} | {condition} | {c['n']} | {c['base']} | {c['candidate']} | {ids(c['gained'])} | "
+            f"{ids(c['lost'])} | {c['p']:.2f} | {_fmt(c['time_ratio'], '.2f')} |")
 
 
 def _fmt(x, spec=".1f"):
@@ -501,10 +559,25 @@ def main(argv=None) -> int:
                         help="held rows: the two-stage method also sees the wrist camera's image of the same instant")
     parser.add_argument("--rows", nargs="*", default=None, metavar="NAME:free|held",
                         help="only these rows, e.g. 'foam box:free' 'mug:held' (default: all)")
+    parser.add_argument("--compare", default=None, metavar="YAML",
+                        help="paired comparison: every two-stage trial again with these AlignConfig overrides "
+                             "(on top of --config), e.g. '{fine_turn_top_k: 3}'; gained / lost trials and "
+                             "McNemar's p per row")
     args = parser.parse_args(argv)
-    from drake_twin.config import load_config
+    from drake_twin.config import load_config, read_yaml
+    from drake_twin.errors import ConfigError
 
-    config = load_config(AlignConfig, args.config)
+    try:
+        config = load_config(AlignConfig, args.config)
+        candidate = None
+        if args.compare is not None:
+            overrides = read_yaml(args.compare, what="--compare overrides")
+            if not isinstance(overrides, dict) or not overrides:
+                raise ConfigError(f"--compare: expected a non-empty mapping of AlignConfig overrides, got {overrides!r}")
+            candidate = load_config(AlignConfig, {**(read_yaml(args.config, what="--config") or {}), **overrides})
+    except ConfigError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     trials = args.trials or (1 if args.quick else 10)
     table = [(n, lib, p2, pd, False) for n, lib, p2, pd in FREE] + [(n, lib, p2, pd, True) for n, lib, p2, pd in GRASPED]
     if args.quick:
@@ -517,6 +590,8 @@ def main(argv=None) -> int:
 
     available = set(list_objects())
     lines, plotted, failures = list(HEADER), [], [] if args.failures else None
+    compared = list(PAIRED_HEADER)
+    pooled = {"two_stage": [], "candidate": []}  # every compared row's trials, renumbered apart
     start = time.perf_counter()
     for name, library, paper2, paperd, grasped in table:
         condition = "held (Gen3 Lite)" if grasped else "free"
@@ -528,17 +603,29 @@ def main(argv=None) -> int:
             lines.append(f"| {name} | {condition} | – | skipped: '{library}' needs ../shared/data |")
             continue
         res = run_row(library, grasped, trials, args.seed, failures, texture=args.texture == "transferred",
-                      config=config, grasp=args.grasp, second_view=args.second_view, wrist_view=args.wrist_view)
+                      config=config, grasp=args.grasp, second_view=args.second_view, wrist_view=args.wrist_view,
+                      candidate=candidate)
         paper = "–" if paper2 is None else f"{paper2} / {paperd}"
         lines.append(table_line(f"{name} ({library}, {SYMMETRY[library]})", condition, res, paper))
         plotted.append((name, condition.split()[0], (summary(res["two_stage"])["rate"], summary(res["direct"])["rate"]),
                         None if paper2 is None else (paper2, paperd)))
         print(lines[-1], flush=True)
+        if candidate is not None:
+            compared.append(paired_line(name, condition, paired(res["two_stage"], res["candidate"])))
+            for method in pooled:
+                pooled[method] += [dict(r, trial=(len(compared), r["trial"])) for r in res[method]]
+            print(compared[-1], flush=True)
     for folder in args.bop:
-        label, res = run_bop(folder)
+        label, res = run_bop(folder, candidate)
         lines.append(table_line(f"{label} ({folder.name})", "BOP frame", res, "–"))
         plotted.append((label, "BOP", (summary(res["two_stage"])["rate"], summary(res["direct"])["rate"]), None))
         print(lines[-1], flush=True)
+        if candidate is not None:
+            compared.append(paired_line(f"{label} ({folder.name})", "BOP frame", paired(res["two_stage"],
+                                                                                      res["candidate"])))
+            for method in pooled:
+                pooled[method] += [dict(r, trial=(len(compared), r["trial"])) for r in res[method]]
+            print(compared[-1], flush=True)
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     text = "\n".join([
         f"Alignment benchmark (Table I with ground truth): {trials} trial(s) per rendered row, seed {args.seed}, "
@@ -549,6 +636,15 @@ def main(argv=None) -> int:
         f"RMSE is the method's inlier RMSE (mean); VSD: BOP's visible surface discrepancy of the estimate in the "
         f"base camera (tau 20 mm, delta 15 mm), reported, never the criterion. Not run: {NOT_AVAILABLE}.", "",
         *lines, ""])
+    if candidate is not None:
+        total = paired(pooled["two_stage"], pooled["candidate"])
+        compared.append(f"| **all rows** | | {total['n']} | {total['base']} | {total['candidate']} | "
+                        f"{len(total['gained'])} | {len(total['lost'])} | {total['p']:.2f} | "
+                        f"{_fmt(total['time_ratio'], '.2f')} |")
+        text += "\n".join([f"Paired comparison: the two-stage method with AlignConfig {args.compare} on top of "
+                           f"{args.config} (candidate) against {args.config} (baseline), the same trials; McNemar's "
+                           "exact two-sided p on the gained / lost trials; time: the candidate's alignments "
+                           "over the baseline's, measured side by side.", "", *compared, ""])
     if args.failures and failures:
         write_failures(failures, args.failures)
     if args.out:

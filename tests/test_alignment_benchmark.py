@@ -165,6 +165,51 @@ def test_benchmark_runs_on_a_bop_frame(bop_folder):
     assert label == "box" and row["ok"] and row["mssd"] < 0.05, row
 
 
+def test_mcnemar_p_matches_the_exact_binomial_tail():
+    """Exact values: 5 gained and none lost is 2 / 2**5; 1 against 9 is 2 (C(10,0) + C(10,1)) / 2**10;
+    a near-even split and no discordant trial at all give 1."""
+    assert bench.mcnemar_p(5, 0) == pytest.approx(0.0625, abs=1e-12)
+    assert bench.mcnemar_p(1, 9) == pytest.approx(2 * 11 / 1024, abs=1e-12)
+    assert bench.mcnemar_p(9, 1) == bench.mcnemar_p(1, 9)  # two-sided
+    assert bench.mcnemar_p(4, 5) == 1.0 and bench.mcnemar_p(0, 0) == 1.0
+    with pytest.raises(ValueError, match="counts must be >= 0"):
+        bench.mcnemar_p(-1, 2)
+
+
+def test_paired_counts_gained_and_lost_trials_by_trial_id():
+    """Matched by trial, not by list position; the time ratio is the candidate's total over the baseline's."""
+    base = [{"trial": t, "ok": ok, "time": 2.0} for t, ok in [(0, True), (1, False), (2, True), (3, False)]]
+    cand = [{"trial": t, "ok": ok, "time": 1.5} for t, ok in [(3, True), (2, False), (1, True), (0, True)]]
+    c = bench.paired(base, cand)
+    assert (c["n"], c["base"], c["candidate"], c["gained"], c["lost"]) == (4, 2, 3, [1, 3], [2])
+    assert c["p"] == 1.0 and c["time_ratio"] == pytest.approx(0.75, abs=1e-12)
+    line = [x.strip() for x in bench.paired_line("mug", "free", c).split("|")]
+    assert line[3:10] == ["4", "2", "3", "2 (1, 3)", "1 (2)", "1.00", "0.75"]
+    with pytest.raises(ValueError, match="cover different trials"):
+        bench.paired(base, cand[:3])
+
+
+def test_paired_run_of_the_same_config_reproduces_the_baseline(bop_folder):
+    """The candidate sees the baseline's inputs and a fresh generator of the same seed: with the
+    default config as the candidate, its pose is the baseline's bit for bit (any difference in a
+    real comparison is the config's, not the pairing's)."""
+    from drake_twin.twin.align import AlignConfig
+
+    _, res = bench.run_bop(bop_folder[0], candidate=AlignConfig())
+    base, cand = res["two_stage"][0], res["candidate"][0]
+    assert np.array_equal(base["X_est"], cand["X_est"]) and base["scale"] == cand["scale"]
+    assert bench.paired(res["two_stage"], res["candidate"])["gained"] == []
+
+
+def test_compare_option_rejects_bad_overrides_before_running(capsys):
+    """A misspelt key or a non-mapping is a clear error with exit status 2, before any trial runs."""
+    assert bench.main(["--rows", "mug:free", "--compare", "{fine_turns: 3}"]) == 2
+    err = capsys.readouterr().err
+    assert "unknown key 'fine_turns'" in err and "fine_turn_top_k" in err  # names the valid keys
+    assert bench.main(["--rows", "mug:free", "--compare", "[3]"]) == 2
+    assert "expected a non-empty mapping" in capsys.readouterr().err
+
+
 @pytest.mark.slow
 def test_quick_benchmark_row_succeeds(tmp_path):
     """One free mug trial: the two-stage method meets MSSD < 10 % of the diameter."""
