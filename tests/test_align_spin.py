@@ -17,7 +17,8 @@ import trimesh
 from drake_twin.geometry import make_transform, rotation_angle, rotation_from_rpy
 from drake_twin.twin.align import AlignConfig, Observation, align_two_stage
 from drake_twin.twin.align.prefilter import surface_samples
-from drake_twin.twin.align.spin import SymmetryAxis, fine_turn, spin_about, spin_search, symmetry_axes
+from drake_twin.twin.align.spin import (SymmetryAxis, asymmetric_faces, fine_turn, spin_about, spin_search,
+                                        symmetry_axes)
 from textured_views import observe as observe_textured
 
 RADIUS, HEIGHT = 0.35, 0.8  # unit mesh of the mug's body
@@ -307,6 +308,59 @@ def test_the_fine_turns_bring_a_pose_left_off_about_the_axis_back():
     assert all(a[0] is b[0] for a, b in zip(unmoved, refined))
 
 
+def test_the_asymmetric_part_of_the_mug_is_its_handle():
+    """``spin.asymmetric_faces`` on the synthetic mug cut into small triangles (as a generated
+    mesh is): every face more than 0.1 x the half-diagonal (0.063) beyond the body's radius —
+    the handle's outer part, whose quarter turns land in empty space — is flagged, and no face
+    of the body (centroid within 0.01 of its radius: its quarter turns land on itself); the
+    handle's root, nearer the body than that, may go either way. A cylinder has no such part."""
+    mesh = trimesh.Trimesh(*trimesh.remesh.subdivide_to_size(mug().vertices, mug().faces, max_edge=0.05))
+    (axis,), _ = _axes_of(mesh)
+    lo, hi = np.asarray(mesh.bounds)
+    radius_O = float(np.linalg.norm(hi - lo) / 2)
+    points = surface_samples(mesh, 3000, np.random.default_rng(0))[0]
+    flagged = asymmetric_faces(mesh.triangles_center, points, axis, 0.1 * radius_O)
+    r = np.linalg.norm(mesh.triangles_center[:, :2] - axis.point_O[:2], axis=1)
+    far, body = r > RADIUS + 0.1 * radius_O + 0.01, r < RADIUS + 0.01
+    assert far.sum() > 100 and flagged[far].all(), (far.sum(), flagged[far].mean())
+    assert not flagged[body].any(), flagged[body].sum()
+    cylinder = trimesh.creation.cylinder(radius=0.3, height=1.0, sections=64)
+    (c_axis,), _ = _axes_of(cylinder)
+    c_points = surface_samples(cylinder, 3000, np.random.default_rng(0))[0]
+    assert not asymmetric_faces(cylinder.triangles_center, c_points, c_axis, 0.1 * 0.58).any()
+
+
+def test_the_fine_turns_wait_for_a_pose_that_hides_its_handle():
+    """``fine_turn_shown_fraction``: the fine turns run only when the best refined pose shows
+    (almost) none of the asymmetric part. The synthetic mug 8 degrees off with its handle in
+    view (it shows 0.07 of its pixels from the handle, measured) is left as it is at 0.002;
+    the truth turned a quarter round, handle behind the body from this camera (it shows
+    none), is turned; with no asymmetric part at all (``None``) nothing is turned."""
+    from drake_twin.twin.align import pipeline as P
+    from drake_twin.twin.render import MeshRenderer
+
+    mesh, scale, X_WO, obs, config, views = _seen_mug()
+    lo, hi = mesh.bounds
+    radius_O = float(np.linalg.norm(hi - lo) / 2)
+    (axis,), _ = _axes_of(mesh)
+    renderer = MeshRenderer(mesh)
+    points_O = surface_samples(mesh, 3000, np.random.default_rng(0))[0]
+    handle = asymmetric_faces(mesh.triangles_center, points_O, axis, 0.1 * radius_O)
+    gated = dataclasses.replace(config, fine_turn_top_k=3, fine_turn_shown_fraction=0.002)
+    off = spin_about(X_WO, scale, axis, np.radians(8.0))
+    behind = spin_about(X_WO, scale, axis, np.pi / 2)
+    shown = [P._shown_fraction(renderer, views[0], X, scale, radius_O, handle, config) for X in (off, behind)]
+    assert 0.02 < shown[0] and shown[1] == 0.0, shown
+    in_view = [(off, scale, P._judge(renderer, views, off, scale, radius_O, config))]
+    kept = P._fine_turns(renderer, views, in_view, [axis], points_O[:1000], radius_O, gated, None, None, None, handle)
+    assert kept[0][0] is off
+    hidden = [(behind, scale, P._judge(renderer, views, behind, scale, radius_O, config))]
+    turned_ = P._fine_turns(renderer, views, hidden, [axis], points_O[:1000], radius_O, gated, None, None, None, handle)
+    assert turned_[0][0] is not behind and turned_[0][2] > hidden[0][2]
+    none = P._fine_turns(renderer, views, hidden, [axis], points_O[:1000], radius_O, gated, None, None, None, None)
+    assert none[0][0] is behind
+
+
 def test_bad_fine_turn_settings_are_clear_errors():
     with pytest.raises(ValueError, match="fine_turn_top_k must be >= 0"):
         AlignConfig(fine_turn_top_k=-1)
@@ -314,3 +368,7 @@ def test_bad_fine_turn_settings_are_clear_errors():
         AlignConfig(fine_turn_step_deg=0.0)
     with pytest.raises(ValueError, match="fine_turn_steps >= 1"):
         AlignConfig(fine_turn_steps=0)
+    with pytest.raises(ValueError, match=r"fine_turn_shown_fraction must be in \[0, 1\]"):
+        AlignConfig(fine_turn_shown_fraction=1.5)
+    with pytest.raises(ValueError, match="asymmetric_distance > 0"):
+        AlignConfig(asymmetric_distance=0.0)

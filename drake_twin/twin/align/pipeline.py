@@ -29,7 +29,7 @@ from drake_twin.twin.align.coarse import (CropView, coarse_search, crop_points, 
 from drake_twin.twin.align.prefilter import surface_samples
 from drake_twin.twin.align.refine import TargetCloud, auto_voxel, bbox_scale_ratio, evaluate, register, sorted_extents
 from drake_twin.twin.align.rotations import elongation, principal_axis_rotations, super_fibonacci_rotations
-from drake_twin.twin.align.spin import fine_turn, half_turn_axes, spin_search, symmetry_axes
+from drake_twin.twin.align.spin import asymmetric_faces, fine_turn, half_turn_axes, spin_search, symmetry_axes
 from drake_twin.twin.align.select import (TextureSampler, box_turn_seeds, color_agreement, texture_agreement,
                                           view_score)
 from drake_twin.twin.align.types import (AlignConfig, AlignmentError, AlignmentResult, MovedView, Observation,
@@ -385,9 +385,28 @@ def _polish(renderer: MeshRenderer, views, target, X_WO: np.ndarray, scale: floa
     return (X, s) if polished >= score else (X_WO, scale)
 
 
+def _shown_fraction(renderer: MeshRenderer, view: "_View", X_WO: np.ndarray, scale: float, radius_O: float,
+                    faces: np.ndarray, config: AlignConfig) -> float:
+    """The share of the pose's rendered pixels in ``view``'s full-resolution crop that show
+    the mesh's ``faces`` (bool per face) and that the camera could have seen: not ignored
+    (the robot), not behind a nearer observed surface off the object (as the view score
+    counts them, :func:`~drake_twin.twin.align.select.view_score`)."""
+    crop = view.crop_hi
+    surface = renderer.render_surface(**_camera_of(crop, view.pose(X_WO), scale, radius_O))
+    depth = surface.depth
+    rendered = np.isfinite(depth) & ~crop.ignore
+    with np.errstate(invalid="ignore"):
+        occluded = rendered & ~crop.mask & np.isfinite(crop.depth) & (crop.depth < depth - config.depth_truncation)
+    shown = rendered & ~occluded
+    if not shown.any():
+        return 0.0
+    face = surface.face[shown]
+    return float(np.count_nonzero(faces[face[face >= 0]]) / np.count_nonzero(shown))
+
+
 def _fine_turns(renderer: MeshRenderer, views: list, refined: list, axes: list, points_O: np.ndarray,
                 radius_O: float, config: AlignConfig, sampler, contact_points: np.ndarray | None,
-                grasp: GraspContact | None) -> list:
+                grasp: GraspContact | None, asymmetric: np.ndarray | None = None) -> list:
     """``refined`` ``[(X_WO, scale, score)]`` (scores net of the contact penalty) with the
     ``fine_turn_top_k`` best whose surfaces lie apart (:func:`_apart`) each replaced by its best
     fine turn about the near-symmetry ``axes`` (:func:`~drake_twin.twin.align.spin.fine_turn`,
@@ -402,6 +421,14 @@ def _fine_turns(renderer: MeshRenderer, views: list, refined: list, axes: list, 
         value = _judge(renderer, views, X, scale, radius_O, config, sampler, coarse=coarse)
         return value - float(_contact_penalty([(X, scale, value)], contact_points, grasp, config)[0])
 
+    if config.fine_turn_shown_fraction < 1.0:
+        if asymmetric is None or not asymmetric.any():
+            return refined
+        X, scale, _ = max(refined, key=lambda r: r[2])
+        shown = _shown_fraction(renderer, views[0], X, scale, radius_O, asymmetric, config)
+        _LOG.info("fine turns: the best pose shows %.4f of its pixels from the asymmetric part", shown)
+        if shown > config.fine_turn_shown_fraction:
+            return refined
     chosen: list[int] = []
     for i in sorted(range(len(refined)), key=lambda i: -refined[i][2]):
         if len(chosen) == config.fine_turn_top_k or not np.isfinite(refined[i][2]):
@@ -590,8 +617,13 @@ def align_two_stage(mesh: trimesh.Trimesh, observation: Observation, config: Ali
     penalty = _contact_penalty(refined, contact_points, grasp, config)
     refined = [(X, s, score - p) for (X, s, score), p in zip(refined, penalty)]
     if axes and config.fine_turn_top_k > 0:
+        asymmetric = None
+        if (config.fine_turn_shown_fraction < 1.0 and renderer.depth_engine == "raycast"
+                and renderer.faces == len(mesh.faces)):  # the renderer's triangles are the mesh's
+            asymmetric = asymmetric_faces(np.asarray(mesh.triangles_center), points_O[:3000], axes[0],
+                                          config.asymmetric_distance * radius_O)
         refined = _fine_turns(renderer, views, refined, axes, points_O[:1000], radius_O, config, sampler,
-                              contact_points, grasp)
+                              contact_points, grasp, asymmetric)
     X_WO, scale, score = max(refined, key=lambda r: r[2])
     _LOG.info("refine: %d hypotheses, re-rendered scores %s", len(refined), [round(r[2], 3) for r in refined])
     if points_O is None:  # (a generator of its own: the caller's draws stay what they were)

@@ -32,7 +32,8 @@ from scipy.spatial import cKDTree
 
 from drake_twin.geometry import make_transform, rotation_from_axis_angle
 
-__all__ = ["SymmetryAxis", "symmetry_axes", "half_turn_axes", "spin_about", "spin_search", "fine_turn"]
+__all__ = ["SymmetryAxis", "symmetry_axes", "half_turn_axes", "asymmetric_faces", "spin_about", "spin_search",
+           "fine_turn"]
 
 
 @dataclass(frozen=True)
@@ -101,6 +102,23 @@ def half_turn_axes(points_O: np.ndarray, center_O: np.ndarray, *, tolerance: flo
     center_O = np.asarray(center_O, dtype=float)
     return [a for a, axis in enumerate(np.eye(3))
             if _turn_residual(turned, tree, axis, center_O, np.pi, quantile) <= tolerance * floor]
+
+
+def asymmetric_faces(centroids_O: np.ndarray, points_O: np.ndarray, axis: SymmetryAxis, distance: float) -> np.ndarray:
+    """``(F,)`` bool: the faces (centroids ``(F, 3)`` of the unit mesh) that break the
+    near-symmetry about ``axis`` — a mug's handle. A face is such a part when its centroid
+    turned a quarter turn either way about the axis lies more than ``distance`` from every
+    surface sample ``points_O``: the body maps onto itself, the handle onto empty space. Two
+    turns, both far: a body face turned onto where the handle joins still lands on the body.
+    (Table I's generated mugs, ``distance`` 0.1 of the half-diagonal: 260-330 of 3000 faces,
+    the handle and its joins; the mesh noise of the body stays under it.)"""
+    centroids_O = np.asarray(centroids_O, dtype=float)
+    tree = cKDTree(np.asarray(points_O, dtype=float))
+    near = np.full(len(centroids_O), np.inf)
+    for angle in (np.pi / 2.0, -np.pi / 2.0):
+        R = rotation_from_axis_angle(axis.axis_O, angle)
+        near = np.minimum(near, tree.query((centroids_O - axis.point_O) @ R.T + axis.point_O)[0])
+    return near > distance
 
 
 def spin_about(X_WO: np.ndarray, scale: float, axis: SymmetryAxis, angle: float) -> np.ndarray:

@@ -155,6 +155,15 @@ class AlignConfig:
     fine_turn_top_k: int = 0
     fine_turn_step_deg: float = 2.5
     fine_turn_steps: int = 4
+    # ... only when the best refined pose shows at most fine_turn_shown_fraction of its rendered pixels from
+    # the mesh's asymmetric part (spin.asymmetric_faces: faces whose quarter turns about the axis land more
+    # than asymmetric_distance x the half-diagonal from the surface — a mug's handle; none: no fine turns).
+    # 1 = always. Where the pose shows its handle, ICP and the view score have pinned the turn and a fine
+    # turn only lifts wrong poses on the print; where it shows none, the texture alone sets the turn. On
+    # Table I's 120 recorded mug trials the chosen pose showed 0-0.0014 on the hidden-handle trials and
+    # >= 0.003 where the handle was in view
+    fine_turn_shown_fraction: float = 1.0
+    asymmetric_distance: float = 0.1
     # the selected pose's last refinement (pipeline._polish): polish_rounds more bbox-scale + ICP
     # rounds from it at polish_voxel x the registration voxel, kept unless the selection score drops
     # (held banana MSSD 0.134 -> 0.083 of the diameter, wooden box 0.129 -> 0.072; 2 rounds: 0.039 /
@@ -228,6 +237,10 @@ class AlignConfig:
             raise ValueError(f"fine_turn_top_k must be >= 0 (0 = off), fine_turn_step_deg > 0 degrees and "
                              f"fine_turn_steps >= 1, got {self.fine_turn_top_k}, {self.fine_turn_step_deg}, "
                              f"{self.fine_turn_steps}")
+        if not 0.0 <= self.fine_turn_shown_fraction <= 1.0 or not self.asymmetric_distance > 0:
+            raise ValueError(f"fine_turn_shown_fraction must be in [0, 1] (1 = no gate) and asymmetric_distance > 0 "
+                             f"(a fraction of the mesh's half-diagonal), got {self.fine_turn_shown_fraction}, "
+                             f"{self.asymmetric_distance}")
         if self.principal_axis_spins < 0 or self.principal_axis_elongation < 1.0:
             raise ValueError(f"principal_axis_spins must be >= 0 (0 = off) and principal_axis_elongation >= 1, got "
                              f"{self.principal_axis_spins}, {self.principal_axis_elongation}")
