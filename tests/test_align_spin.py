@@ -286,7 +286,8 @@ def test_the_fine_turns_bring_a_pose_left_off_about_the_axis_back():
     the truth — measured 0.5 deg) and scores higher; a pose 90 degrees round (its handle's
     surface lies apart, a family of its own) is turned too, uphill, but by 11.25 degrees at
     most (four steps and a half: it climbs that far towards the truth), and with
-    ``fine_turn_top_k`` 0 (the default) nothing moves."""
+    ``fine_turn_top_k`` 0 nothing moves. Ungated (``fine_turn_shown_fraction`` 1): by default
+    a pose that shows its handle is not turned (the next test)."""
     from drake_twin.twin.align import pipeline as P
     from drake_twin.twin.render import MeshRenderer
 
@@ -298,13 +299,14 @@ def test_the_fine_turns_bring_a_pose_left_off_about_the_axis_back():
     points_O = surface_samples(mesh, 1000, np.random.default_rng(0))[0]
     refined = [(X, scale, P._judge(renderer, views, X, scale, radius_O, config))
                for X in (spin_about(X_WO, scale, axis, np.radians(a)) for a in (8.0, 90.0))]
-    on = dataclasses.replace(config, fine_turn_top_k=3)  # opt-in
+    on = dataclasses.replace(config, fine_turn_top_k=3, fine_turn_shown_fraction=1.0)
     found = P._fine_turns(renderer, views, refined, [axis], points_O, radius_O, on, None, None, None)
     assert len(found) == 2 and found[0][2] > refined[0][2]
     errors = [np.degrees(rotation_angle(X[:3, :3].T @ X_WO[:3, :3])) for X, _, _ in found]
     assert errors[0] < 1.5, errors
     assert errors[1] >= 90.0 - 4 * 2.5 - 1.25 - 1e-6, errors  # a fine turn reaches 11.25 deg at most (measured)
-    unmoved = P._fine_turns(renderer, views, refined, [axis], points_O, radius_O, config, None, None, None)
+    off = dataclasses.replace(on, fine_turn_top_k=0)
+    unmoved = P._fine_turns(renderer, views, refined, [axis], points_O, radius_O, off, None, None, None)
     assert all(a[0] is b[0] for a, b in zip(unmoved, refined))
 
 
@@ -346,7 +348,8 @@ def test_the_fine_turns_wait_for_a_pose_that_hides_its_handle():
     renderer = MeshRenderer(mesh)
     points_O = surface_samples(mesh, 3000, np.random.default_rng(0))[0]
     handle = asymmetric_faces(mesh.triangles_center, points_O, axis, 0.1 * radius_O)
-    gated = dataclasses.replace(config, fine_turn_top_k=3, fine_turn_shown_fraction=0.002)
+    gated = config  # the default: fine_turn_top_k 3, fine_turn_shown_fraction 0.002
+    assert (gated.fine_turn_top_k, gated.fine_turn_shown_fraction) == (3, 0.002)
     off = spin_about(X_WO, scale, axis, np.radians(8.0))
     behind = spin_about(X_WO, scale, axis, np.pi / 2)
     shown = [P._shown_fraction(renderer, views[0], X, scale, radius_O, handle, config) for X in (off, behind)]

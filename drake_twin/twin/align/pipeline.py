@@ -413,10 +413,13 @@ def _fine_turns(renderer: MeshRenderer, views: list, refined: list, axes: list, 
     judged in the coarse crops) where that turn's full-resolution score is higher. ICP sets
     what the body's geometry pins; the turn about the body's axis rests on the few points of a
     handle and is left where ICP's nearest neighbours stop, while the selection score, which
-    sees the print, can peak a few degrees away. Opt-in (``fine_turn_top_k``): on Table I's
-    recorded mug trials with a texture free of inside-wall patches a right pose often came out
-    4-10 degrees off about the axis, 0.2-0.6 under the truth's score, and the turns took 120
-    trials 107 -> 113; on the benchmark's own texture they lift wrong turns as often (108 -> 107)."""
+    sees the print, can peak a few degrees away. Only when the best pose shows at most
+    ``fine_turn_shown_fraction`` of its pixels from the mesh's ``asymmetric`` faces
+    (:func:`~drake_twin.twin.align.spin.asymmetric_faces`; ``None`` or none: no turns): where
+    it shows its handle, the geometry has pinned the turn and the turns only lift wrong poses
+    on the print (Table I's mugs, ungated: 4 hidden-handle trials gained, 5 with the handle in
+    view lost); where it shows none, the texture alone can set the turn, and a right pose 4-10
+    degrees off its peak loses to a wrong one at its own."""
     def judge(X, scale, coarse):
         value = _judge(renderer, views, X, scale, radius_O, config, sampler, coarse=coarse)
         return value - float(_contact_penalty([(X, scale, value)], contact_points, grasp, config)[0])

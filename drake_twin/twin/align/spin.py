@@ -10,9 +10,12 @@ is searched directly: the best refined poses are turned about the axis in steps 
 ``360 / steps`` degrees, each turn judged by the selection score, and the best local
 maxima are refined further by the caller
 (:func:`~drake_twin.twin.align.pipeline.align_two_stage`: one ICP round each).
-:func:`fine_turn` turns a pose by a few degrees either way about the same axis (opt-in,
-``AlignConfig.fine_turn_top_k``): the selection score, which sees the print, can peak a few
+:func:`fine_turn` turns a pose by a few degrees either way about the same axis
+(``AlignConfig.fine_turn_top_k``): the selection score, which sees the print, can peak a few
 degrees from where ICP, held only by a handle's few points along the axis, leaves the turn.
+The caller turns only when the best pose hides the part that breaks the symmetry
+(:func:`asymmetric_faces`, ``AlignConfig.fine_turn_shown_fraction``): a handle in view has
+set the turn already.
 
 :func:`symmetry_axes` finds the axes once per mesh: a box axis of the unit mesh is a
 near-symmetry axis when turning the mesh's surface samples by 45 degrees about a line

@@ -144,15 +144,14 @@ class AlignConfig:
     # (free 4 / 18, held 0), its refined copy first. <= axis_spin_keep: no screen
     axis_spin_screen: int = 8
     axis_spin_screen_iterations: int = 5
-    # the selection's fine turns (spin.fine_turn, pipeline._fine_turns), opt-in: the fine_turn_top_k best
-    # refined poses whose surfaces lie apart (distinct_fraction, as the margin's) turned about each
-    # near-symmetry axis by +-k fine_turn_step_deg (k <= fine_turn_steps), then half a step either side of
-    # the best, by the coarse selection score; the best turn replaces the pose when its full-resolution score
-    # is higher. ICP leaves the turn about a mug's axis to its handle's few points, and the print's score
-    # peaks a few degrees away. Off: on Table I's 120 recorded mug trials (seeds 0-2) top_k 3 gave 108 -> 107 (4
-    # gained, 5 lost) at ~1.12x the time: with the stand-in's texture it lifts wrong turns as often as right
-    # ones; with session 13's texture transferred along the normals (no inside-wall patches) 107 -> 113
-    fine_turn_top_k: int = 0
+    # the selection's fine turns (spin.fine_turn, pipeline._fine_turns): the fine_turn_top_k best refined
+    # poses whose surfaces lie apart (distinct_fraction, as the margin's) turned about each near-symmetry
+    # axis by +-k fine_turn_step_deg (k <= fine_turn_steps), then half a step either side of the best, by
+    # the coarse selection score; the best turn replaces the pose when its full-resolution score is higher.
+    # ICP leaves the turn about a mug's axis to its handle's few points, and the print's score peaks a few
+    # degrees away; 0 = off. Ungated (fine_turn_shown_fraction 1) on Table I's 120 mug trials of seeds 0-2:
+    # 108 -> 107, its 4 gains all with the handle hidden, its 5 losses all with some of it in view
+    fine_turn_top_k: int = 3
     fine_turn_step_deg: float = 2.5
     fine_turn_steps: int = 4
     # ... only when the best refined pose shows at most fine_turn_shown_fraction of its rendered pixels from
@@ -160,9 +159,10 @@ class AlignConfig:
     # than asymmetric_distance x the half-diagonal from the surface — a mug's handle; none: no fine turns).
     # 1 = always. Where the pose shows its handle, ICP and the view score have pinned the turn and a fine
     # turn only lifts wrong poses on the print; where it shows none, the texture alone sets the turn. On
-    # Table I's 120 recorded mug trials the chosen pose showed 0-0.0014 on the hidden-handle trials and
-    # >= 0.003 where the handle was in view
-    fine_turn_shown_fraction: float = 1.0
+    # Table I's 120 mug trials of seeds 0-2 the chosen pose showed 0-0.0014 where the handle was hidden and
+    # >= 0.003 where it was in view; gated at 0.002: 108 -> 110 (2 gained, none lost), held-out seeds 3-5
+    # 111 -> 112 (3 gained, 2 lost, both with the handle hidden), alignment 0.99-1.06x
+    fine_turn_shown_fraction: float = 0.002
     asymmetric_distance: float = 0.1
     # the selected pose's last refinement (pipeline._polish): polish_rounds more bbox-scale + ICP
     # rounds from it at polish_voxel x the registration voxel, kept unless the selection score drops
