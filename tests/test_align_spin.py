@@ -279,6 +279,18 @@ def test_fine_turn_finds_a_peak_between_the_steps():
     assert best is at_peak and value == pytest.approx(0.0, abs=1e-7)
 
 
+def _turning_mug():
+    """:func:`_seen_mug` with what the fine turns take: ``(mesh, scale, X_WO, config, views,
+    radius_O, axis, renderer, 3000 surface samples)``."""
+    from drake_twin.twin.render import MeshRenderer
+
+    mesh, scale, X_WO, _, config, views = _seen_mug()
+    lo, hi = mesh.bounds
+    (axis,), _ = _axes_of(mesh)
+    points_O = surface_samples(mesh, 3000, np.random.default_rng(0))[0]
+    return mesh, scale, X_WO, config, views, float(np.linalg.norm(hi - lo) / 2), axis, MeshRenderer(mesh), points_O
+
+
 def test_the_fine_turns_bring_a_pose_left_off_about_the_axis_back():
     """``pipeline._fine_turns`` on the synthetic mug (handle in view): the best refined pose,
     8 degrees off about the body axis, is turned back within 1.5 degrees (turns of 2.5, then
@@ -289,14 +301,9 @@ def test_the_fine_turns_bring_a_pose_left_off_about_the_axis_back():
     ``fine_turn_top_k`` 0 nothing moves. Ungated (``fine_turn_shown_fraction`` 1): by default
     a pose that shows its handle is not turned (the next test)."""
     from drake_twin.twin.align import pipeline as P
-    from drake_twin.twin.render import MeshRenderer
 
-    mesh, scale, X_WO, obs, config, views = _seen_mug()
-    lo, hi = mesh.bounds
-    radius_O = float(np.linalg.norm(hi - lo) / 2)
-    (axis,), _ = _axes_of(mesh)
-    renderer = MeshRenderer(mesh)
-    points_O = surface_samples(mesh, 1000, np.random.default_rng(0))[0]
+    mesh, scale, X_WO, config, views, radius_O, axis, renderer, points_O = _turning_mug()
+    points_O = points_O[:1000]
     refined = [(X, scale, P._judge(renderer, views, X, scale, radius_O, config))
                for X in (spin_about(X_WO, scale, axis, np.radians(a)) for a in (8.0, 90.0))]
     on = dataclasses.replace(config, fine_turn_top_k=3, fine_turn_shown_fraction=1.0)
@@ -339,14 +346,8 @@ def test_the_fine_turns_wait_for_a_pose_that_hides_its_handle():
     the truth turned a quarter round, handle behind the body from this camera (it shows
     none), is turned; with no asymmetric part at all (``None``) nothing is turned."""
     from drake_twin.twin.align import pipeline as P
-    from drake_twin.twin.render import MeshRenderer
 
-    mesh, scale, X_WO, obs, config, views = _seen_mug()
-    lo, hi = mesh.bounds
-    radius_O = float(np.linalg.norm(hi - lo) / 2)
-    (axis,), _ = _axes_of(mesh)
-    renderer = MeshRenderer(mesh)
-    points_O = surface_samples(mesh, 3000, np.random.default_rng(0))[0]
+    mesh, scale, X_WO, config, views, radius_O, axis, renderer, points_O = _turning_mug()
     handle = asymmetric_faces(mesh.triangles_center, points_O, axis, 0.1 * radius_O)
     gated = config  # the default: fine_turn_top_k 3, fine_turn_shown_fraction 0.002
     assert (gated.fine_turn_top_k, gated.fine_turn_shown_fraction) == (3, 0.002)
