@@ -211,7 +211,9 @@ def test_a_hidden_handle_is_reported_ambiguous_and_a_handle_in_view_is_not(meshe
     the body (one view) leaves a materially different refined pose — the handle elsewhere
     behind the body, its surface > 10 % of the mesh's size from the chosen one's — scoring
     within ``ambiguity_margin`` (0.05) of the chosen one (measured 0.005); with the handle in profile the best
-    different pose scores far lower (measured 0.137). The runner-up is that pose."""
+    different pose scores far lower (measured 0.137). The runner-up is that pose. ``part_hidden``:
+    the chosen pose hides the handle in the first case (it shows none of it) and shows it in the
+    second (measured 0.063 of its visible pixels, 30x ``hidden_part_fraction`` 0.002)."""
     mesh, scale = meshes["mug"], 0.1
     away = -X_WC[:2, 3]  # the handle (mesh +x) points away from the camera, hidden by the body
     hidden = make_transform(rotation_from_axis_angle([0, 0, 1], np.arctan2(away[1], away[0]) + 0.3), [0, 0, scale / 2])
@@ -223,6 +225,8 @@ def test_a_hidden_handle_is_reported_ambiguous_and_a_handle_in_view_is_not(meshe
     assert not results["seen"].ambiguous and results["seen"].selection_margin > 0.1
     runner = results["hidden"]
     assert runner.X_WO_runner_up is not None and runner.scale_runner_up > 0
+    assert results["hidden"].part_hidden and results["hidden"].part_shown <= 0.002, results["hidden"].part_shown
+    assert not results["seen"].part_hidden and results["seen"].part_shown > 0.02, results["seen"].part_shown
     assert any(np.array_equal(runner.X_WO_runner_up, h[0]) for h in runner.hypotheses)
     with pytest.raises(ValueError, match="distinct_fraction must be > 0"):
         AlignConfig(distinct_fraction=0.0)

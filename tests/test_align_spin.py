@@ -298,7 +298,7 @@ def test_the_fine_turns_bring_a_pose_left_off_about_the_axis_back():
     the truth — measured 0.5 deg) and scores higher; a pose 90 degrees round (its handle's
     surface lies apart, a family of its own) is turned too, uphill, but by 11.25 degrees at
     most (four steps and a half: it climbs that far towards the truth), and with
-    ``fine_turn_top_k`` 0 nothing moves. Ungated (``fine_turn_shown_fraction`` 1): by default
+    ``fine_turn_top_k`` 0 nothing moves. Ungated (``fine_turns_when_hidden`` false): by default
     a pose that shows its handle is not turned (the next test)."""
     from drake_twin.twin.align import pipeline as P
 
@@ -306,7 +306,7 @@ def test_the_fine_turns_bring_a_pose_left_off_about_the_axis_back():
     points_O = points_O[:1000]
     refined = [(X, scale, P._judge(renderer, views, X, scale, radius_O, config))
                for X in (spin_about(X_WO, scale, axis, np.radians(a)) for a in (8.0, 90.0))]
-    on = dataclasses.replace(config, fine_turn_top_k=3, fine_turn_shown_fraction=1.0)
+    on = dataclasses.replace(config, fine_turn_top_k=3, fine_turns_when_hidden=False)
     found = P._fine_turns(renderer, views, refined, [axis], points_O, radius_O, on, None, None, None)
     assert len(found) == 2 and found[0][2] > refined[0][2]
     errors = [np.degrees(rotation_angle(X[:3, :3].T @ X_WO[:3, :3])) for X, _, _ in found]
@@ -340,7 +340,7 @@ def test_the_asymmetric_part_of_the_mug_is_its_handle():
 
 
 def test_the_fine_turns_wait_for_a_pose_that_hides_its_handle():
-    """``fine_turn_shown_fraction``: the fine turns run only when the best refined pose shows
+    """``fine_turns_when_hidden``: the fine turns run only when the best refined pose shows
     (almost) none of the asymmetric part. The synthetic mug 8 degrees off with its handle in
     view (it shows 0.07 of its pixels from the handle, measured) is left as it is at 0.002;
     the truth turned a quarter round, handle behind the body from this camera (it shows
@@ -349,8 +349,8 @@ def test_the_fine_turns_wait_for_a_pose_that_hides_its_handle():
 
     mesh, scale, X_WO, config, views, radius_O, axis, renderer, points_O = _turning_mug()
     handle = asymmetric_faces(mesh.triangles_center, points_O, axis, 0.1 * radius_O)
-    gated = config  # the default: fine_turn_top_k 3, fine_turn_shown_fraction 0.002
-    assert (gated.fine_turn_top_k, gated.fine_turn_shown_fraction) == (3, 0.002)
+    gated = config  # the default: fine_turn_top_k 3, gated at hidden_part_fraction 0.002
+    assert (gated.fine_turn_top_k, gated.fine_turns_when_hidden, gated.hidden_part_fraction) == (3, True, 0.002)
     off = spin_about(X_WO, scale, axis, np.radians(8.0))
     behind = spin_about(X_WO, scale, axis, np.pi / 2)
     shown = [P._shown_fraction(renderer, views[0], X, scale, radius_O, handle, config) for X in (off, behind)]
@@ -372,7 +372,7 @@ def test_bad_fine_turn_settings_are_clear_errors():
         AlignConfig(fine_turn_step_deg=0.0)
     with pytest.raises(ValueError, match="fine_turn_steps >= 1"):
         AlignConfig(fine_turn_steps=0)
-    with pytest.raises(ValueError, match=r"fine_turn_shown_fraction must be in \[0, 1\]"):
-        AlignConfig(fine_turn_shown_fraction=1.5)
+    with pytest.raises(ValueError, match=r"hidden_part_fraction must be in \[0, 1\)"):
+        AlignConfig(hidden_part_fraction=1.0)
     with pytest.raises(ValueError, match="asymmetric_distance > 0"):
         AlignConfig(asymmetric_distance=0.0)

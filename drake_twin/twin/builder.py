@@ -142,7 +142,8 @@ class Twin:
             alignment = {"method": a.method, "scale": a.scale, "rmse": a.rmse, "fitness": a.fitness,
                          "coarse_score": a.coarse_score, "hypotheses_tried": a.hypotheses_tried,
                          "selection_margin": None if not np.isfinite(a.selection_margin) else a.selection_margin,
-                         "ambiguous": a.ambiguous, "timings": dict(a.timings)}
+                         "ambiguous": a.ambiguous, "part_shown": a.part_shown, "part_hidden": a.part_hidden,
+                         "timings": dict(a.timings)}
         return {
             "format": TWIN_FORMAT, "name": self.name, "label": self.label,
             "sdf": self.sdf_path.name, "mesh": str(self.mesh_path.relative_to(self.sdf_path.parent)),
@@ -362,6 +363,11 @@ def build_twin(view: CameraView, mask, label: str, config: TwinConfig | None = N
                         "%.3f of it, AlignConfig.ambiguity_margin %.3f); another view of the object would tell them "
                         "apart (build_twin(more_views=...))", label, alignment.selection_margin,
                         config.align.ambiguity_margin)
+        if alignment.part_hidden:
+            log.warning("twin %r: the part that breaks its symmetry about its axis (a handle) is hidden from this "
+                        "view (%.4f of the pose's pixels show it, AlignConfig.hidden_part_fraction %.4f): its turn "
+                        "about the axis rests on the texture alone; another view would show it "
+                        "(build_twin(more_views=...))", label, alignment.part_shown, config.align.hidden_part_fraction)
     timings["align"] = time.perf_counter() - t
 
     t = time.perf_counter()

@@ -413,9 +413,9 @@ def _fine_turns(renderer: MeshRenderer, views: list, refined: list, axes: list, 
     judged in the coarse crops) where that turn's full-resolution score is higher. ICP sets
     what the body's geometry pins; the turn about the body's axis rests on the few points of a
     handle and is left where ICP's nearest neighbours stop, while the selection score, which
-    sees the print, can peak a few degrees away. Only when the best pose shows at most
-    ``fine_turn_shown_fraction`` of its pixels from the mesh's ``asymmetric`` faces
-    (:func:`~drake_twin.twin.align.spin.asymmetric_faces`; ``None`` or none: no turns): where
+    sees the print, can peak a few degrees away. With ``fine_turns_when_hidden``, only when the
+    best pose shows at most ``hidden_part_fraction`` of its pixels from the mesh's ``asymmetric``
+    faces (:func:`~drake_twin.twin.align.spin.asymmetric_faces`; ``None`` or none: no turns): where
     it shows its handle, the geometry has pinned the turn and the turns only lift wrong poses
     on the print (Table I's mugs, ungated: 4 hidden-handle trials gained, 5 with the handle in
     view lost); where it shows none, the texture alone can set the turn, and a right pose 4-10
@@ -424,13 +424,13 @@ def _fine_turns(renderer: MeshRenderer, views: list, refined: list, axes: list, 
         value = _judge(renderer, views, X, scale, radius_O, config, sampler, coarse=coarse)
         return value - float(_contact_penalty([(X, scale, value)], contact_points, grasp, config)[0])
 
-    if config.fine_turn_shown_fraction < 1.0:
+    if config.fine_turns_when_hidden:
         if asymmetric is None or not asymmetric.any():
             return refined
         X, scale, _ = max(refined, key=lambda r: r[2])
         shown = _shown_fraction(renderer, views[0], X, scale, radius_O, asymmetric, config)
         _LOG.info("fine turns: the best pose shows %.4f of its pixels from the asymmetric part", shown)
-        if shown > config.fine_turn_shown_fraction:
+        if shown > config.hidden_part_fraction:
             return refined
     chosen: list[int] = []
     for i in sorted(range(len(refined)), key=lambda i: -refined[i][2]):
@@ -619,12 +619,12 @@ def align_two_stage(mesh: trimesh.Trimesh, observation: Observation, config: Ali
         refined += _axis_spins(renderer, views, target, refined, axes, radius_O, voxel, config, rng, sampler)
     penalty = _contact_penalty(refined, contact_points, grasp, config)
     refined = [(X, s, score - p) for (X, s, score), p in zip(refined, penalty)]
+    asymmetric = None  # the faces that break the near-symmetry (a handle), per face of the rendered mesh
+    if axes and renderer.depth_engine == "raycast" and renderer.faces == len(mesh.faces):
+        asymmetric = asymmetric_faces(np.asarray(mesh.triangles_center), points_O[:3000], axes[0],
+                                      config.asymmetric_distance * radius_O)
+        asymmetric = asymmetric if asymmetric.any() else None
     if axes and config.fine_turn_top_k > 0:
-        asymmetric = None
-        if (config.fine_turn_shown_fraction < 1.0 and renderer.depth_engine == "raycast"
-                and renderer.faces == len(mesh.faces)):  # the renderer's triangles are the mesh's
-            asymmetric = asymmetric_faces(np.asarray(mesh.triangles_center), points_O[:3000], axes[0],
-                                          config.asymmetric_distance * radius_O)
         refined = _fine_turns(renderer, views, refined, axes, points_O[:1000], radius_O, config, sampler,
                               contact_points, grasp, asymmetric)
     X_WO, scale, score = max(refined, key=lambda r: r[2])
@@ -635,6 +635,8 @@ def align_two_stage(mesh: trimesh.Trimesh, observation: Observation, config: Ali
     if config.polish_rounds > 0:
         X_WO, scale = _polish(renderer, views, target, X_WO, scale, score, radius_O, voxel, config, rng, sampler,
                               contact_points, grasp)
+    part_shown = None if asymmetric is None else _shown_fraction(renderer, views[0], X_WO, scale, radius_O,
+                                                                 asymmetric, config)
     p_model, _ = _model_partial(renderer, crop_hi, X_WO, scale, radius_O)
     threshold = config.icp_threshold if config.icp_threshold is not None else 2.0 * voxel
     rmse, fitness = evaluate(p_model, target if len(views) == 1 else p_WP, threshold, voxel)  # the first view's
@@ -644,7 +646,8 @@ def align_two_stage(mesh: trimesh.Trimesh, observation: Observation, config: Ali
     return AlignmentResult(X_WO, float(scale), rmse, fitness, coarse.score, len(rotations), timings, X_GO,
                            coarse.X_WO, coarse.scale, "two_stage", refined, margin,
                            None if runner is None else runner[0], None if runner is None else float(runner[1]),
-                           bool(margin < config.ambiguity_margin))
+                           bool(margin < config.ambiguity_margin), part_shown,
+                           part_shown is not None and part_shown <= config.hidden_part_fraction)
 
 
 def align_direct(mesh: trimesh.Trimesh, observation: Observation, config: AlignConfig | None = None, *,

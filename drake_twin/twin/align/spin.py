@@ -14,7 +14,7 @@ maxima are refined further by the caller
 (``AlignConfig.fine_turn_top_k``): the selection score, which sees the print, can peak a few
 degrees from where ICP, held only by a handle's few points along the axis, leaves the turn.
 The caller turns only when the best pose hides the part that breaks the symmetry
-(:func:`asymmetric_faces`, ``AlignConfig.fine_turn_shown_fraction``): a handle in view has
+(:func:`asymmetric_faces`, ``AlignConfig.hidden_part_fraction``): a handle in view has
 set the turn already.
 
 :func:`symmetry_axes` finds the axes once per mesh: a box axis of the unit mesh is a

@@ -149,20 +149,23 @@ class AlignConfig:
     # axis by +-k fine_turn_step_deg (k <= fine_turn_steps), then half a step either side of the best, by
     # the coarse selection score; the best turn replaces the pose when its full-resolution score is higher.
     # ICP leaves the turn about a mug's axis to its handle's few points, and the print's score peaks a few
-    # degrees away; 0 = off. Ungated (fine_turn_shown_fraction 1) on Table I's 120 mug trials of seeds 0-2:
+    # degrees away; 0 = off. Ungated (fine_turns_when_hidden false) on Table I's 120 mug trials of seeds 0-2:
     # 108 -> 107, its 4 gains all with the handle hidden, its 5 losses all with some of it in view
     fine_turn_top_k: int = 3
     fine_turn_step_deg: float = 2.5
     fine_turn_steps: int = 4
-    # ... only when the best refined pose shows at most fine_turn_shown_fraction of its rendered pixels from
-    # the mesh's asymmetric part (spin.asymmetric_faces: faces whose quarter turns about the axis land more
-    # than asymmetric_distance x the half-diagonal from the surface — a mug's handle; none: no fine turns).
-    # 1 = always. Where the pose shows its handle, ICP and the view score have pinned the turn and a fine
-    # turn only lifts wrong poses on the print; where it shows none, the texture alone sets the turn. On
-    # Table I's 120 mug trials of seeds 0-2 the chosen pose showed 0-0.0014 where the handle was hidden and
-    # >= 0.003 where it was in view; gated at 0.002: 108 -> 110 (2 gained, none lost), held-out seeds 3-5
-    # 111 -> 112 (3 gained, 2 lost, both with the handle hidden), alignment 0.99-1.06x
-    fine_turn_shown_fraction: float = 0.002
+    # ... only when the best refined pose hides the mesh's asymmetric part (fine_turns_when_hidden; false:
+    # always). Where the pose shows its handle, ICP and the view score have pinned the turn and a fine turn
+    # only lifts wrong poses on the print; where it shows none, the texture alone sets the turn. Gated:
+    # Table I's mug rows 108 -> 110 of 120 at seeds 0-2 (2 gained, none lost), held-out seeds 3-5 111 -> 112
+    # (3 gained, 2 lost, both with the handle hidden), alignment 0.99-1.06x
+    fine_turns_when_hidden: bool = True
+    # a pose hides the mesh's asymmetric part (spin.asymmetric_faces: faces whose quarter turns about the
+    # near-symmetry axis land more than asymmetric_distance x the half-diagonal from the surface — a mug's
+    # handle) when at most hidden_part_fraction of its visible pixels show it; AlignmentResult.part_hidden
+    # says so of the chosen pose. Table I's mugs, seeds 0-2: the chosen pose showed <= 0.0014 on 20 trials
+    # (19 with none of the true handle in view) and >= 0.0029 on the other 100
+    hidden_part_fraction: float = 0.002
     asymmetric_distance: float = 0.1
     # the selected pose's last refinement (pipeline._polish): polish_rounds more bbox-scale + ICP
     # rounds from it at polish_voxel x the registration voxel, kept unless the selection score drops
@@ -237,10 +240,10 @@ class AlignConfig:
             raise ValueError(f"fine_turn_top_k must be >= 0 (0 = off), fine_turn_step_deg > 0 degrees and "
                              f"fine_turn_steps >= 1, got {self.fine_turn_top_k}, {self.fine_turn_step_deg}, "
                              f"{self.fine_turn_steps}")
-        if not 0.0 <= self.fine_turn_shown_fraction <= 1.0 or not self.asymmetric_distance > 0:
-            raise ValueError(f"fine_turn_shown_fraction must be in [0, 1] (1 = no gate) and asymmetric_distance > 0 "
-                             f"(a fraction of the mesh's half-diagonal), got {self.fine_turn_shown_fraction}, "
-                             f"{self.asymmetric_distance}")
+        if not 0.0 <= self.hidden_part_fraction < 1.0 or not self.asymmetric_distance > 0:
+            raise ValueError(f"hidden_part_fraction must be in [0, 1) (a share of the pose's visible pixels) and "
+                             f"asymmetric_distance > 0 (a fraction of the mesh's half-diagonal), got "
+                             f"{self.hidden_part_fraction}, {self.asymmetric_distance}")
         if self.principal_axis_spins < 0 or self.principal_axis_elongation < 1.0:
             raise ValueError(f"principal_axis_spins must be >= 0 (0 = off) and principal_axis_elongation >= 1, got "
                              f"{self.principal_axis_spins}, {self.principal_axis_elongation}")
@@ -325,6 +328,11 @@ class AlignmentResult:
     X_WO_runner_up: np.ndarray | None = None
     scale_runner_up: float | None = None
     ambiguous: bool = False
+    # the share of the chosen pose's visible pixels that show the mesh's asymmetric part (a mug's handle;
+    # AlignConfig.hidden_part_fraction), None where the mesh has no near-symmetry axis or no such part; and
+    # whether it hides that part — its turn about the axis then rests on the texture alone
+    part_shown: float | None = None
+    part_hidden: bool = False
 
 
 def check_mesh(mesh) -> trimesh.Trimesh:
