@@ -363,8 +363,8 @@ def build_twin(view: CameraView, mask, label: str, config: TwinConfig | None = N
                         "%.3f of it, AlignConfig.ambiguity_margin %.3f); another view of the object would tell them "
                         "apart (build_twin(more_views=...))", label, alignment.selection_margin,
                         config.align.ambiguity_margin)
-        if alignment.part_hidden:
-            log.warning("twin %r: the part that breaks its symmetry about its axis (a handle) is hidden from this "
+        if alignment.part_hidden:  # information, not a warning: Table I's mugs, seeds 0-2: 16 of 19 such right
+            log.info("twin %r: the part that breaks its symmetry about its axis (a handle) is hidden from this "
                         "view (%.4f of the pose's pixels show it, AlignConfig.hidden_part_fraction %.4f): its turn "
                         "about the axis rests on the texture alone; another view would show it "
                         "(build_twin(more_views=...))", label, alignment.part_shown, config.align.hidden_part_fraction)
