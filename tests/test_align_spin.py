@@ -238,7 +238,8 @@ def test_the_spins_of_two_families_are_screened_and_refined_together():
     higher score, so it is spun first) and upright 60 degrees off about its body axis (the
     right family) — give ``axis_spin_keep`` refined poses in all, not that many per family,
     and the best of them is the truth within 3 degrees: the right family's turns outrank
-    the flipped one's in the pool (measured 0.08 deg)."""
+    the flipped one's in the pool (measured 0.08 deg). ``axis_spin_top_k`` 2 spins both (the
+    default, 1, spins the best family only)."""
     from drake_twin.twin.align import pipeline as P
     from drake_twin.twin.align.refine import TargetCloud, auto_voxel
     from drake_twin.twin.align.select import turned
@@ -250,6 +251,7 @@ def test_the_spins_of_two_families_are_screened_and_refined_together():
     (axis,), _ = _axes_of(mesh)
     upside_down = turned(X_WO, scale, center_O, np.array([1.0, 0.0, 0.0]), np.pi)
     refined = [(upside_down, scale, 0.9), (spin_about(X_WO, scale, axis, np.radians(60.0)), scale, 0.5)]
+    config = dataclasses.replace(config, axis_spin_top_k=2)
     found = P._axis_spins(MeshRenderer(mesh), views, TargetCloud(obs.p_WP), refined, [axis], radius_O,
                           auto_voxel(obs.p_WP, config), config, np.random.default_rng(0), None)
     assert len(found) == config.axis_spin_keep == 3

@@ -242,9 +242,11 @@ def _refine(renderer: MeshRenderer, views, p_WP, X_WO: np.ndarray, scale: float,
 
 
 def _axis_spins(renderer: MeshRenderer, views: list, target: TargetCloud, refined: list, axes: list,
-                radius_O: float, voxel: float, config: AlignConfig, rng: np.random.Generator, sampler) -> list:
-    """Refined poses ``(X_WO, scale, score)`` found by turning the ``axis_spin_top_k`` best
-    of ``refined`` about the mesh's near-symmetry ``axes`` (:mod:`~drake_twin.twin.align.spin`):
+                radius_O: float, voxel: float, config: AlignConfig, rng: np.random.Generator, sampler,
+                families: int | None = None) -> list:
+    """Refined poses ``(X_WO, scale, score)`` found by turning the ``families`` (default
+    ``axis_spin_top_k``) best of ``refined``, one per family, about the mesh's near-symmetry
+    ``axes`` (:mod:`~drake_twin.twin.align.spin`):
     the ``axis_spin_keep`` best turns of all the spins together by the selection score in the
     ``views``' coarse crops (a quarter of the full resolution's pixels: a textured mug's score
     ~18 instead of ~38 ms on the busy 2-core machine, session 8) — with ``axis_spin_screen``,
@@ -258,8 +260,9 @@ def _axis_spins(renderer: MeshRenderer, views: list, target: TargetCloud, refine
     seeds 0-2, and 80 cup and soup can trials, at 0.83-0.97 of the alignment time)."""
     lines, pooled = [], []
     one_round = dataclasses.replace(config, refine_rounds=1)
+    families = config.axis_spin_top_k if families is None else families
     for X_WO, scale, score in sorted(refined, key=lambda r: -r[2]):
-        if len(lines) >= config.axis_spin_top_k * len(axes) or not np.isfinite(score):
+        if len(lines) >= families * len(axes) or not np.isfinite(score):
             break
         for axis in axes:
             direction = X_WO[:3, :3] @ axis.axis_O
@@ -616,7 +619,13 @@ def align_two_stage(mesh: trimesh.Trimesh, observation: Observation, config: Ali
     if not refined:
         raise AlignmentError(failures[0])
     if axes:
-        refined += _axis_spins(renderer, views, target, refined, axes, radius_O, voxel, config, rng, sampler)
+        # a half turn across the axis that maps the mesh onto itself (a closed can's caps look alike):
+        # upright and upside down are told apart by the print only, after a spin each
+        across = [a for a in half_turn_axes(points_O[:3000], center_O, tolerance=config.axis_spin_tolerance)
+                  if all(abs(axis.axis_O[a]) < 0.5 for axis in axes)]
+        families = max(config.axis_spin_top_k, 2) if across else config.axis_spin_top_k
+        refined += _axis_spins(renderer, views, target, refined, axes, radius_O, voxel, config, rng, sampler,
+                               families)
     penalty = _contact_penalty(refined, contact_points, grasp, config)
     refined = [(X, s, score - p) for (X, s, score), p in zip(refined, penalty)]
     asymmetric = None  # the faces that break the near-symmetry (a handle), per face of the rendered mesh

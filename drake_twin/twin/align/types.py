@@ -133,9 +133,13 @@ class AlignConfig:
     # refinement's last search (spin.py): the axis_spin_top_k best refined poses (one per pose family)
     # turned in 360/axis_spin_steps deg steps about each near-symmetry axis of the mesh (a mug's body
     # axis: a 45 deg turn keeps the samples' distance quantile within axis_spin_tolerance x the sampling's
-    # own), the best turns ICP-refined; judged by the selection score.
+    # own), the best turns ICP-refined; judged by the selection score. At least 2 families where a half turn
+    # across the axis maps the mesh onto itself too (spin.half_turn_axes: a closed can, whose upright and
+    # upside-down poses only the print tells apart). axis_spin_top_k 2 -> 1 (session 15): the same outcome
+    # on all 280 trials of Table I's axis rows compared (mug free / held seeds 0-3, cup seeds 0-1, soup can
+    # seed 1; alignment.py --compare), alignment 0.86-0.97x (session 11's code had lost a held mug with 1)
     axis_spin_steps: int = 24                  # 0 = off
-    axis_spin_top_k: int = 2
+    axis_spin_top_k: int = 1
     axis_spin_tolerance: float = 2.0           # measured: mug, cup, soup can body axes 1.06-1.20; every other box axis of Table I's objects >= 3.58
     axis_spin_keep: int = 3                    # best turns of all the spins together (local maxima of each spin's score) ICP-refined
     # ... the axis_spin_screen best turns (local maxima) first get a cheap ICP (coarse crop,
