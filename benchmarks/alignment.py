@@ -93,7 +93,6 @@ GRASPED = [
 ]
 NOT_AVAILABLE = "laptop (free 90.9 / 45.5) and fish (grasped 100 / 100): no such object in the library"
 MSSD_FRACTION = 0.1
-METHODS = (("two_stage", align_two_stage), ("direct", align_direct))
 
 
 def generated_mesh(mesh: trimesh.Trimesh, rng: np.random.Generator) -> tuple[trimesh.Trimesh, np.ndarray, float]:
@@ -568,13 +567,14 @@ def main(argv=None) -> int:
     from drake_twin.errors import ConfigError
 
     try:
-        config = load_config(AlignConfig, args.config)
+        base = read_yaml(args.config, what="--config") or {}
+        config = load_config(AlignConfig, base)
         candidate = None
         if args.compare is not None:
             overrides = read_yaml(args.compare, what="--compare overrides")
             if not isinstance(overrides, dict) or not overrides:
                 raise ConfigError(f"--compare: expected a non-empty mapping of AlignConfig overrides, got {overrides!r}")
-            candidate = load_config(AlignConfig, {**(read_yaml(args.config, what="--config") or {}), **overrides})
+            candidate = load_config(AlignConfig, {**base, **overrides})
     except ConfigError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -592,6 +592,12 @@ def main(argv=None) -> int:
     lines, plotted, failures = list(HEADER), [], [] if args.failures else None
     compared = list(PAIRED_HEADER)
     pooled = {"two_stage": [], "candidate": []}  # every compared row's trials, renumbered apart
+
+    def compare_row(name: str, condition: str, res: dict) -> None:
+        compared.append(paired_line(name, condition, paired(res["two_stage"], res["candidate"])))
+        for method in pooled:
+            pooled[method] += [dict(r, trial=(len(compared), r["trial"])) for r in res[method]]
+        print(compared[-1], flush=True)
     start = time.perf_counter()
     for name, library, paper2, paperd, grasped in table:
         condition = "held (Gen3 Lite)" if grasped else "free"
@@ -611,21 +617,14 @@ def main(argv=None) -> int:
                         None if paper2 is None else (paper2, paperd)))
         print(lines[-1], flush=True)
         if candidate is not None:
-            compared.append(paired_line(name, condition, paired(res["two_stage"], res["candidate"])))
-            for method in pooled:
-                pooled[method] += [dict(r, trial=(len(compared), r["trial"])) for r in res[method]]
-            print(compared[-1], flush=True)
+            compare_row(name, condition, res)
     for folder in args.bop:
         label, res = run_bop(folder, candidate)
         lines.append(table_line(f"{label} ({folder.name})", "BOP frame", res, "–"))
         plotted.append((label, "BOP", (summary(res["two_stage"])["rate"], summary(res["direct"])["rate"]), None))
         print(lines[-1], flush=True)
         if candidate is not None:
-            compared.append(paired_line(f"{label} ({folder.name})", "BOP frame", paired(res["two_stage"],
-                                                                                      res["candidate"])))
-            for method in pooled:
-                pooled[method] += [dict(r, trial=(len(compared), r["trial"])) for r in res[method]]
-            print(compared[-1], flush=True)
+            compare_row(f"{label} ({folder.name})", "BOP frame", res)
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     text = "\n".join([
         f"Alignment benchmark (Table I with ground truth): {trials} trial(s) per rendered row, seed {args.seed}, "
